@@ -1,0 +1,1 @@
+"""Example configurations, installed as the package data ``gpcd.configs``."""

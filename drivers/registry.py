@@ -1,0 +1,93 @@
+"""``kind`` → driver class, imported lazily; third-party kinds through the entry-point group
+``gpcd.drivers`` with names ``<role>.<kind>`` (``encoder.myencoder = "pkg.mod:Class"``)."""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from importlib.metadata import entry_points
+from typing import TYPE_CHECKING
+
+from drivers.base import Driver, DriverContext, Inclinometer, MotorOutput, WheelEncoder
+
+if TYPE_CHECKING:
+    from gpcd.config import DriverSpec
+
+ENTRY_POINT_GROUP = "gpcd.drivers"
+
+BUILTIN: dict[str, dict[str, str]] = {
+    "inclinometer": {
+        "sim": "sim.drivers:SimInclinometer",
+    },
+    "encoder": {
+        "sim": "sim.drivers:SimEncoder",
+    },
+    "motor": {
+        "sim": "sim.drivers:SimMotor",
+        "none": "drivers.none:NullMotor",
+    },
+}
+
+_BASES: dict[str, type[Driver]] = {
+    "inclinometer": Inclinometer, "encoder": WheelEncoder, "motor": MotorOutput,
+}
+
+
+def _plugins(role: str) -> dict[str, str]:
+    found = {}
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        prefix, _, kind = ep.name.partition(".")
+        if prefix == role and kind:
+            found[kind] = ep.value
+    return found
+
+
+def known_kinds(role: str) -> list[str]:
+    """Every kind usable for ``role``: built in, then installed plug-ins."""
+    return [*BUILTIN[role], *(k for k in _plugins(role) if k not in BUILTIN[role])]
+
+
+def driver_class(role: str, kind: str) -> type[Driver]:
+    """Import the class behind ``kind`` for ``role``."""
+    target = BUILTIN[role].get(kind) or _plugins(role).get(kind)
+    if target is None:
+        raise KeyError(f"no {role} driver of kind {kind!r}")
+    module, _, name = target.partition(":")
+    cls = getattr(importlib.import_module(module), name)
+    if not (isinstance(cls, type) and issubclass(cls, _BASES[role])):
+        raise TypeError(f"{target} is not a {_BASES[role].__name__}")
+    return cls
+
+
+@dataclass
+class Drivers:
+    inclinometer: Inclinometer
+    encoder: WheelEncoder
+    motor: MotorOutput
+
+    def all(self) -> tuple[Driver, Driver, Driver]:
+        return (self.inclinometer, self.encoder, self.motor)
+
+
+def build(spec: DriverSpec, role: str, ctx: DriverContext) -> Driver:
+    """Build one driver from its spec; its options are checked by the driver (ConfigError)."""
+    from gpcd.configreader import Section
+
+    options = Section(ctx.config.source, spec.key, dict(spec.options))
+    driver = driver_class(role, spec.kind).from_options(options, ctx)
+    options.finish()
+    return driver
+
+
+def build_all(ctx: DriverContext, *, motor_kind: str | None = None) -> Drivers:
+    """The three drivers of ``ctx.config``; ``motor_kind`` overrides the motor
+    (``none``: a dry run)."""
+    from gpcd.config import DriverSpec
+
+    cfg = ctx.config.drivers
+    motor_spec = cfg.motor if motor_kind is None else DriverSpec(motor_kind, key=cfg.motor.key)
+    return Drivers(
+        inclinometer=build(cfg.inclinometer, "inclinometer", ctx),  # type: ignore[arg-type]
+        encoder=build(cfg.encoder, "encoder", ctx),  # type: ignore[arg-type]
+        motor=build(motor_spec, "motor", ctx),  # type: ignore[arg-type]
+    )

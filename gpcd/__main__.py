@@ -1,0 +1,5 @@
+"""``python -m gpcd``."""
+
+from gpcd.cli import run
+
+run()

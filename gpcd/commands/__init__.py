@@ -1,0 +1,1 @@
+"""One module per ``gpcd`` command; each has ``register(subparsers)``."""

@@ -1,0 +1,31 @@
+"""``gpcd gain [--json]``: the gain K of eq (13) and its closed-loop spectral radius."""
+
+from __future__ import annotations
+
+import argparse
+
+from gpcd.cli import EXIT_OK, add_common, config_of, print_json
+from gpcd.gpc import STATE_NAMES, compute_gain
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("gain", help="print the GPC gain K of eq (13)")
+    add_common(p)
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    cfg = config_of(args)
+    c = cfg.controller
+    gain = compute_gain(cfg.plant, c.period_s, c.horizon, c.lambda_, c.terminal_weight)
+    if args.json:
+        print_json({"K": list(gain.K), "state": list(STATE_NAMES), "period_s": gain.period_s,
+                    "horizon": gain.horizon, "lambda": gain.lambda_,
+                    "closed_loop_spectral_radius": gain.spectral_radius})
+        return EXIT_OK
+    print(f"GPC gain, T = {gain.period_s:g} s, N = {gain.horizon}, lambda = {gain.lambda_:g}")
+    print("  Delta u = -K x,  x = [theta1 rad, theta1_dot rad/s, theta2_dot rad/s, u(k-1) N m]")
+    for name, k in zip(STATE_NAMES, gain.K):
+        print(f"  K[{name:<10}] = {k:+.6e}")
+    print(f"  closed-loop spectral radius {gain.spectral_radius:.6f}")
+    return EXIT_OK

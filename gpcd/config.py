@@ -1,0 +1,297 @@
+"""The configuration: YAML → frozen dataclasses, every key optional with the paper's values.
+
+Sections as in DESIGN.md: ``plant`` (Table 1), ``controller`` (Table 2 with N1 = 1, T = 10 ms),
+``estimator``, ``motor``, ``safety``, ``drivers``, ``sim``, ``runtime``. Everything a user can get
+wrong is refused here, by file and dotted key, before a port is opened (:class:`ConfigError`).
+Driver options are checked by the drivers themselves when they are built (``drivers.registry``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+import yaml
+
+from gpcd.configreader import ConfigError, Section
+from gpcd.model import PlantParams
+
+DEFAULT_CONFIG = "sim.yaml"
+"""The packaged config used when no ``--config`` is given (``config/sim.yaml`` in the source)."""
+
+ROLES = ("inclinometer", "encoder", "motor")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """§3.2: N1 = 1, Np = Nu = ``horizon``; λ; the terminal weight Q (3 or 4 diagonal entries)."""
+
+    kind: str = "gpc"
+    period_s: float = 0.01
+    horizon: int = 40
+    lambda_: float = 40.0
+    terminal_weight: tuple[float, ...] = (1.0, 1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """§5.1: velocities by backward differences of the measured angles."""
+
+    kind: str = "difference"
+
+
+@dataclass(frozen=True)
+class MotorConfig:
+    """The command chain: volts = torque / torque_per_volt; torque limit = their product."""
+
+    torque_per_volt: float = 0.25
+    voltage_limit: float = 10.0
+    sign: int = 1
+
+    @property
+    def torque_limit_nm(self) -> float:
+        return self.torque_per_volt * self.voltage_limit
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Arming and the latched faults of DESIGN.md's safety section (degrees, rad/s, seconds)."""
+
+    arming: str = "auto"
+    engage_tilt_deg: float = 20.0
+    max_tilt_deg: float = 35.0
+    max_wheel_speed_rad_s: float = 1500.0
+    sensor_timeout_s: float = 0.05
+    max_overruns: int = 10
+
+
+@dataclass(frozen=True)
+class DriverSpec:
+    """One role's driver: its ``kind`` and the remaining keys, checked by the driver itself."""
+
+    kind: str
+    options: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
+    key: str = ""
+
+
+@dataclass(frozen=True)
+class DriversConfig:
+    inclinometer: DriverSpec = DriverSpec("sim", key="drivers.inclinometer")
+    encoder: DriverSpec = DriverSpec("sim", key="drivers.encoder")
+    motor: DriverSpec = DriverSpec("sim", key="drivers.motor")
+    allow_mixed: bool = False
+
+    def spec(self, role: str) -> DriverSpec:
+        spec: DriverSpec = getattr(self, role)
+        return spec
+
+    @property
+    def all_sim(self) -> bool:
+        return all(self.spec(r).kind in ("sim", "none") for r in ROLES)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """§4: the initial tilt [deg] and the inertia error ΔI of eq (14) as a fraction."""
+
+    initial_tilt_deg: float = 18.0
+    inertia_error: float = 0.0
+    sensors: str = "ideal"
+    seed: int = 0
+    max_step_s: float = 1e-3
+
+
+@dataclass(frozen=True)
+class RealtimeConfig:
+    enabled: bool = True
+    priority: int = 80
+    cpu: int | None = None
+    lock_memory: bool = True
+
+
+@dataclass(frozen=True)
+class TelemetryConfig:
+    path: str | None = None
+    max_bytes: int = 100_000_000
+    keep: int = 5
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    realtime: RealtimeConfig = RealtimeConfig()
+    runtime_dir: str | None = None
+    state_dir: str | None = None
+    telemetry: TelemetryConfig = TelemetryConfig()
+
+
+@dataclass(frozen=True)
+class Config:
+    source: str = "<defaults>"
+    plant: PlantParams = PlantParams()
+    controller: ControllerConfig = ControllerConfig()
+    estimator: EstimatorConfig = EstimatorConfig()
+    motor: MotorConfig = MotorConfig()
+    safety: SafetyConfig = SafetyConfig()
+    drivers: DriversConfig = DriversConfig()
+    sim: SimConfig = SimConfig()
+    runtime: RuntimeConfig = RuntimeConfig()
+
+
+def _plant(s: Section) -> PlantParams:
+    d = PlantParams()
+    return PlantParams(**{name: s.number(name, getattr(d, name), above=0.0)
+                          for name in ("m1", "m2", "l1", "l2", "i1", "i2", "g")})
+
+
+def _controller(s: Section) -> ControllerConfig:
+    d = ControllerConfig()
+    return ControllerConfig(
+        kind=s.choice("kind", d.kind, ("gpc",)),
+        period_s=s.number("period_s", d.period_s, above=0.0, maxval=1.0),
+        horizon=s.integer("horizon", d.horizon, minval=1),
+        lambda_=s.number("lambda", d.lambda_, above=0.0),
+        terminal_weight=s.numbers("terminal_weight", d.terminal_weight, lengths=(3, 4), minval=0.0),
+    )
+
+
+def _estimator(s: Section) -> EstimatorConfig:
+    return EstimatorConfig(kind=s.choice("kind", EstimatorConfig.kind, ("difference",)))
+
+
+def _motor(s: Section) -> MotorConfig:
+    d = MotorConfig()
+    return MotorConfig(
+        torque_per_volt=s.number("torque_per_volt", d.torque_per_volt, above=0.0),
+        voltage_limit=s.number("voltage_limit", d.voltage_limit, above=0.0),
+        sign=s.sign("sign", d.sign),
+    )
+
+
+def _safety(s: Section, default_arming: str) -> SafetyConfig:
+    d = SafetyConfig()
+    max_tilt = s.number("max_tilt_deg", d.max_tilt_deg, above=0.0, maxval=90.0)
+    engage = s.number("engage_tilt_deg", d.engage_tilt_deg, above=0.0)
+    if engage >= max_tilt:
+        raise s.error("engage_tilt_deg", f"must be below safety.max_tilt_deg ({max_tilt:g})")
+    return SafetyConfig(
+        arming=s.choice("arming", default_arming, ("auto", "manual")),
+        engage_tilt_deg=engage,
+        max_tilt_deg=max_tilt,
+        max_wheel_speed_rad_s=s.number("max_wheel_speed_rad_s", d.max_wheel_speed_rad_s, above=0.0),
+        sensor_timeout_s=s.number("sensor_timeout_s", d.sensor_timeout_s, above=0.0),
+        max_overruns=s.integer("max_overruns", d.max_overruns, minval=1),
+    )
+
+
+def _driver(s: Section, role: str) -> DriverSpec:
+    from drivers.registry import known_kinds
+
+    kinds = known_kinds(role)
+    kind = s.choice("kind", "sim", kinds)
+    options = {k: v for k, v in s.data.items() if k != "kind"}
+    return DriverSpec(kind, MappingProxyType(options), s.prefix)
+
+
+def _drivers(s: Section) -> DriversConfig:
+    specs = {role: _driver(s.section(role), role) for role in ROLES}
+    cfg = DriversConfig(**specs, allow_mixed=s.boolean("allow_mixed", False))
+    sims = [r for r in ROLES if cfg.spec(r).kind == "sim"]
+    if sims and len(sims) < len(ROLES) and not cfg.allow_mixed:
+        real = [r for r in ROLES if cfg.spec(r).kind not in ("sim", "none")]
+        if real:
+            raise s.error(real[0] + ".kind", "mixes sim and real drivers; set "
+                          "drivers.allow_mixed: true if that is meant")
+    return cfg
+
+
+def _sim(s: Section) -> SimConfig:
+    d = SimConfig()
+    return SimConfig(
+        initial_tilt_deg=s.number("initial_tilt_deg", d.initial_tilt_deg,
+                                  minval=-90.0, maxval=90.0),
+        inertia_error=s.number("inertia_error", d.inertia_error, above=-1.0),
+        sensors=s.choice("sensors", d.sensors, ("ideal",)),
+        seed=s.integer("seed", d.seed, minval=0),
+        max_step_s=s.number("max_step_s", d.max_step_s, above=0.0),
+    )
+
+
+def _runtime(s: Section) -> RuntimeConfig:
+    r = s.section("realtime")
+    realtime = RealtimeConfig(
+        enabled=r.boolean("enabled", True),
+        priority=r.integer("priority", 80, minval=1, maxval=99),
+        cpu=r.optional_integer("cpu", minval=0),
+        lock_memory=r.boolean("lock_memory", True),
+    )
+    r.finish()
+    t = s.section("telemetry")
+    telemetry = TelemetryConfig(
+        path=t.optional_string("path"),
+        max_bytes=t.integer("max_bytes", TelemetryConfig.max_bytes, minval=4096),
+        keep=t.integer("keep", TelemetryConfig.keep, minval=0),
+    )
+    t.finish()
+    return RuntimeConfig(realtime=realtime, runtime_dir=s.optional_string("runtime_dir"),
+                         state_dir=s.optional_string("state_dir"), telemetry=telemetry)
+
+
+_SECTIONS = ("plant", "controller", "estimator", "motor", "safety", "drivers", "sim", "runtime")
+
+
+def from_mapping(data: Any, source: str) -> Config:
+    """Build and check a :class:`Config` from a parsed YAML document."""
+    top = Section(source, "", data)
+    readers = {name: top.section(name) for name in _SECTIONS if top.has(name)}
+    top.finish()
+
+    def read(name: str, reader: Any, *extra: Any) -> Any:
+        section = readers.get(name) or Section(source, name, None)
+        value = reader(section, *extra)
+        section.finish()
+        return value
+
+    drivers = read("drivers", _drivers)
+    return Config(
+        source=source,
+        plant=read("plant", _plant),
+        controller=read("controller", _controller),
+        estimator=read("estimator", _estimator),
+        motor=read("motor", _motor),
+        safety=read("safety", _safety, "auto" if drivers.all_sim else "manual"),
+        drivers=drivers,
+        sim=read("sim", _sim),
+        runtime=read("runtime", _runtime),
+    )
+
+
+def parse(text: str, source: str) -> Config:
+    """Parse YAML text; a syntax error is named by its line."""
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        problem = getattr(exc, "problem", None) or "invalid YAML"
+        where = f"line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(source, where, f"YAML syntax error: {problem}") from None
+    return from_mapping(data, source)
+
+
+def load(path: str | Path | None = None) -> Config:
+    """Load ``path``, or the packaged sim default when ``path`` is None."""
+    if path is None:
+        text = resources.files("gpcd.configs").joinpath(DEFAULT_CONFIG).read_text("utf-8")
+        return parse(text, f"<packaged {DEFAULT_CONFIG}>")
+    p = Path(path)
+    try:
+        text = p.read_text("utf-8")
+    except FileNotFoundError:
+        raise ConfigError(str(p), "", "no such file") from None
+    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
+        raise ConfigError(str(p), "", f"cannot read: {exc.__class__.__name__}") from None
+    return parse(text, str(p))
+

@@ -1,0 +1,175 @@
+"""Validated reading of YAML mappings: every key checked where it is read, unknown keys refused.
+
+In the manner of Klipper's config reader: a :class:`Section` hands out typed values with their
+bounds and remembers which keys it handed out, so :meth:`Section.finish` can name any key nobody
+asked for (a typo such as ``controler``). Errors name the file and the dotted key.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A configuration a user can fix: printed as one line, exit status 2."""
+
+    def __init__(self, source: str, key: str, reason: str) -> None:
+        self.source = source
+        self.key = key
+        self.reason = reason
+        where = f"{source}: {key}" if key else source
+        super().__init__(f"{where}: {reason}")
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+class Section:
+    """One mapping of a config file, read key by key.
+
+    ``prefix`` is the dotted path of the mapping (``"controller"``); ``source`` names the file.
+    """
+
+    def __init__(self, source: str, prefix: str, data: Any) -> None:
+        self.source = source
+        self.prefix = prefix
+        if data is None:
+            data = {}
+        if not isinstance(data, Mapping):
+            raise ConfigError(source, prefix or "(top level)",
+                              f"must be a mapping, not {_kind(data)}")
+        for key in data:
+            if not isinstance(key, str):
+                raise ConfigError(source, self.key(str(key)), "keys must be strings")
+        self.data: Mapping[str, Any] = data
+        self._used: set[str] = set()
+
+    def key(self, name: str) -> str:
+        """The dotted name of ``name`` in this section."""
+        return f"{self.prefix}.{name}" if self.prefix else name
+
+    def error(self, name: str, reason: str) -> ConfigError:
+        return ConfigError(self.source, self.key(name), reason)
+
+    def has(self, name: str) -> bool:
+        return name in self.data
+
+    def raw(self, name: str, default: Any = None) -> Any:
+        """The value as written (marked as read), or ``default``."""
+        self._used.add(name)
+        return self.data.get(name, default)
+
+    def number(
+        self,
+        name: str,
+        default: float,
+        *,
+        minval: float | None = None,
+        maxval: float | None = None,
+        above: float | None = None,
+        below: float | None = None,
+    ) -> float:
+        """A finite real number within the given bounds (``above``/``below`` are strict)."""
+        value = self.raw(name, default)
+        if not _is_number(value) or not math.isfinite(value):
+            raise self.error(name, f"must be a finite number, not {_show(value)}")
+        value = float(value)
+        if minval is not None and value < minval:
+            raise self.error(name, f"must be >= {minval:g}, not {value:g}")
+        if maxval is not None and value > maxval:
+            raise self.error(name, f"must be <= {maxval:g}, not {value:g}")
+        if above is not None and value <= above:
+            raise self.error(name, f"must be > {above:g}, not {value:g}")
+        if below is not None and value >= below:
+            raise self.error(name, f"must be < {below:g}, not {value:g}")
+        return value
+
+    def optional_number(self, name: str, **bounds: float) -> float | None:
+        if self.data.get(name) is None:
+            self._used.add(name)
+            return None
+        return self.number(name, 0.0, **bounds)
+
+    def integer(
+        self, name: str, default: int, *, minval: int | None = None, maxval: int | None = None
+    ) -> int:
+        value = self.raw(name, default)
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise self.error(name, f"must be an integer, not {_show(value)}")
+        if minval is not None and value < minval:
+            raise self.error(name, f"must be an integer >= {minval}, not {value}")
+        if maxval is not None and value > maxval:
+            raise self.error(name, f"must be an integer <= {maxval}, not {value}")
+        return value
+
+    def optional_integer(self, name: str, **bounds: int) -> int | None:
+        if self.data.get(name) is None:
+            self._used.add(name)
+            return None
+        return self.integer(name, 0, **bounds)
+
+    def boolean(self, name: str, default: bool) -> bool:
+        value = self.raw(name, default)
+        if not isinstance(value, bool):
+            raise self.error(name, f"must be true or false, not {_show(value)}")
+        return value
+
+    def string(self, name: str, default: str) -> str:
+        value = self.raw(name, default)
+        if not isinstance(value, str):
+            raise self.error(name, f"must be a string, not {_show(value)}")
+        return value
+
+    def optional_string(self, name: str) -> str | None:
+        if self.data.get(name) is None:
+            self._used.add(name)
+            return None
+        return self.string(name, "")
+
+    def choice(self, name: str, default: str, choices: Sequence[str]) -> str:
+        value = self.string(name, default)
+        if value not in choices:
+            raise self.error(name, f"must be one of {', '.join(choices)}, not {value!r}")
+        return value
+
+    def sign(self, name: str, default: int = 1) -> int:
+        value = self.raw(name, default)
+        if value not in (1, -1) or isinstance(value, bool):
+            raise self.error(name, f"must be 1 or -1, not {_show(value)}")
+        return int(value)
+
+    def numbers(self, name: str, default: Sequence[float], *, lengths: Sequence[int],
+                minval: float | None = None) -> tuple[float, ...]:
+        """A list of finite numbers whose length is one of ``lengths``."""
+        value = self.raw(name, list(default))
+        if (not isinstance(value, (list, tuple)) or len(value) not in lengths
+                or not all(_is_number(v) and math.isfinite(v) for v in value)):
+            want = " or ".join(str(n) for n in lengths)
+            raise self.error(name, f"must be a list of {want} numbers, not {_show(value)}")
+        if minval is not None and any(v < minval for v in value):
+            raise self.error(name, f"entries must be >= {minval:g}, not {_show(value)}")
+        return tuple(float(v) for v in value)
+
+    def section(self, name: str) -> Section:
+        """The nested mapping ``name`` (empty when absent)."""
+        return Section(self.source, self.key(name), self.raw(name))
+
+    def finish(self) -> None:
+        """Refuse every key that no reader asked for."""
+        unknown = [k for k in self.data if k not in self._used]
+        if unknown:
+            raise self.error(unknown[0], "unknown key")
+
+
+def _kind(value: Any) -> str:
+    return "null" if value is None else type(value).__name__
+
+
+def _show(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."

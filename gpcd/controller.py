@@ -1,0 +1,62 @@
+"""The controller step: measured angles → estimate → law → clamp → safety verdict.
+
+One step per control period, shared by ``gpcd simulate``, the daemon and the tests. It is pure
+and clock-free (time enters through the sample stamps and ``now_ns``) and creates no containers:
+the law Δu = −K·x_e (eq 13) is four multiplications on floats.
+"""
+
+from __future__ import annotations
+
+from drivers.base import Sample
+from gpcd.estimator import DifferenceEstimator
+from gpcd.gpc import Gain
+from gpcd.safety import RUNNING, Limits, Supervisor, check
+
+
+class ControllerStep:
+    """Applies Δu(k) = −K x_e(k), u(k) = clamp(u(k−1) + Δu(k)) while the supervisor runs.
+
+    After a step, ``theta1``, ``theta1_dot``, ``theta2_dot`` (the estimate) and ``u_nm`` (the
+    command) describe the cycle; ``u_nm`` is also u(k−1) of the next step — the clamped value,
+    or zero when not running, since that is what the wheel received.
+    """
+
+    __slots__ = ("k0", "k1", "k2", "k3", "torque_limit_nm", "estimator", "limits",
+                 "supervisor", "theta1", "theta1_dot", "theta2_dot", "u_nm")
+
+    def __init__(self, gain: Gain, torque_limit_nm: float, estimator: DifferenceEstimator,
+                 limits: Limits, supervisor: Supervisor) -> None:
+        self.k0, self.k1, self.k2, self.k3 = gain.K
+        self.torque_limit_nm = torque_limit_nm
+        self.estimator = estimator
+        self.limits = limits
+        self.supervisor = supervisor
+        self.theta1 = self.theta1_dot = self.theta2_dot = 0.0
+        self.u_nm = 0.0
+
+    def reset(self, now_ns: int) -> None:
+        """Forget the estimator's history and the last command; sensors are timed from now."""
+        self.estimator.reset(now_ns)
+        self.u_nm = 0.0
+
+    def step(self, inclinometer: Sample | None, encoder: Sample | None, now_ns: int) -> float:
+        """One cycle at time ``now_ns``: returns the torque to command [N m]."""
+        est = self.estimator
+        est.update(inclinometer, encoder, self.u_nm)
+        th1 = self.theta1 = est.theta1
+        w1 = self.theta1_dot = est.theta1_dot
+        w2 = self.theta2_dot = est.theta2_dot
+        sup = self.supervisor
+        reason = check(self.limits, th1, w1, w2, now_ns - est.body_stamp_ns,
+                       now_ns - est.wheel_stamp_ns)
+        if reason is not None:
+            sup.latch(reason)
+        sup.engage_if(th1, self.limits)
+        if sup.state == RUNNING:
+            u = self.u_nm - (self.k0 * th1 + self.k1 * w1 + self.k2 * w2 + self.k3 * self.u_nm)
+            limit = self.torque_limit_nm
+            u = limit if u > limit else -limit if u < -limit else u
+        else:
+            u = 0.0
+        self.u_nm = u
+        return u

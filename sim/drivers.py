@@ -1,0 +1,76 @@
+"""``kind: sim`` drivers for the three roles, reading and driving one shared :class:`SimRig`.
+
+With ``sim.sensors: ideal`` each poll returns the plant's exact angle, stamped now.
+"""
+
+from __future__ import annotations
+
+from drivers.base import DriverContext, Inclinometer, MotorOutput, Sample, WheelEncoder
+from gpcd.configreader import Section
+from sim.plant import Plant
+from sim.rig import SimRig
+
+
+class _SimSensor:
+    def __init__(self, rig: SimRig) -> None:
+        self.rig = rig
+        self.sample = Sample()
+        self.samples = 0
+
+    @property
+    def truth(self) -> Plant:
+        """The plant itself, for the true-state columns of the telemetry."""
+        return self.rig.plant
+
+    def counters(self) -> dict[str, int]:
+        return {"samples": self.samples}
+
+
+class SimInclinometer(_SimSensor, Inclinometer):
+    """The body angle θ1 of the simulated plant."""
+
+    @classmethod
+    def from_options(cls, options: Section, ctx: DriverContext) -> SimInclinometer:
+        return cls(SimRig.shared(ctx))
+
+    def poll(self) -> Sample | None:
+        s = self.sample
+        s.stamp_ns = self.rig.sync()
+        s.value = self.rig.plant.theta1
+        self.samples += 1
+        return s
+
+
+class SimEncoder(_SimSensor, WheelEncoder):
+    """The wheel angle θ2 (relative to the body) of the simulated plant."""
+
+    @classmethod
+    def from_options(cls, options: Section, ctx: DriverContext) -> SimEncoder:
+        return cls(SimRig.shared(ctx))
+
+    def poll(self) -> Sample | None:
+        s = self.sample
+        s.stamp_ns = self.rig.sync()
+        s.value = self.rig.plant.theta2
+        self.samples += 1
+        return s
+
+
+class SimMotor(MotorOutput):
+    """Holds the commanded torque on the simulated wheel from now on."""
+
+    def __init__(self, rig: SimRig) -> None:
+        self.rig = rig
+        self.writes = 0
+
+    @classmethod
+    def from_options(cls, options: Section, ctx: DriverContext) -> SimMotor:
+        return cls(SimRig.shared(ctx))
+
+    def write(self, torque_nm: float) -> None:
+        self.rig.sync()
+        self.rig.plant.set_torque(torque_nm)
+        self.writes += 1
+
+    def counters(self) -> dict[str, int]:
+        return {"writes": self.writes}
