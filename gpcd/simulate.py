@@ -17,7 +17,7 @@ from drivers.registry import build_all
 from gpcd.clock import VirtualClock
 from gpcd.config import Config
 from gpcd.cycle import Cycle, make_step
-from gpcd.gpc import compute_gain
+from gpcd.design import gain_for
 from gpcd.safety import FAULT, Supervisor
 from gpcd.telemetry import CsvWriter, TelemetryRing
 
@@ -51,8 +51,7 @@ class SimRun:
 
 def run(config: Config, duration_s: float, out: str | Path | None = None) -> SimRun:
     """Simulate ``duration_s`` [s] of ``config`` (its drivers must be sim); write ``out`` CSV."""
-    gain = compute_gain(config.plant, config.controller.period_s, config.controller.horizon,
-                        config.controller.lambda_, config.controller.terminal_weight)
+    gain = gain_for(config)
     clock = VirtualClock()
     drivers = build_all(DriverContext(config, clock))
     if getattr(drivers.inclinometer, "truth", None) is None:

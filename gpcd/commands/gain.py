@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 
 from gpcd.cli import EXIT_OK, add_common, config_of, print_json
-from gpcd.gpc import STATE_NAMES, compute_gain
+from gpcd.design import gain_for
+from gpcd.gpc import STATE_NAMES
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -15,9 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def main(args: argparse.Namespace) -> int:
-    cfg = config_of(args)
-    c = cfg.controller
-    gain = compute_gain(cfg.plant, c.period_s, c.horizon, c.lambda_, c.terminal_weight)
+    gain = gain_for(config_of(args))
     if args.json:
         print_json({"K": list(gain.K), "state": list(STATE_NAMES), "period_s": gain.period_s,
                     "horizon": gain.horizon, "lambda": gain.lambda_,
