@@ -4,9 +4,16 @@ from __future__ import annotations
 
 from gpcd.config import Config
 from gpcd.gpc import Gain, compute_gain
+from gpcd.lqr import compute_lqr_gain
 
 
 def gain_for(config: Config) -> Gain:
-    """The gain of ``config``'s controller on the nominal plant (never the sim's perturbed one)."""
+    """The gain of ``config``'s controller on the nominal plant (never the sim's perturbed one).
+
+    ``gpc``: eq (13) at the configured horizon; ``lqr``: the infinite-horizon baseline
+    (:mod:`gpcd.lqr`), whose :attr:`Gain.horizon` is 0.
+    """
     c = config.controller
+    if c.kind == "lqr":
+        return compute_lqr_gain(config.plant, c.period_s, c.lambda_, c.terminal_weight)
     return compute_gain(config.plant, c.period_s, c.horizon, c.lambda_, c.terminal_weight)
