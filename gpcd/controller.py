@@ -18,11 +18,12 @@ class ControllerStep:
 
     After a step, ``theta1``, ``theta1_dot``, ``theta2_dot`` (the estimate) and ``u_nm`` (the
     command) describe the cycle; ``u_nm`` is also u(k−1) of the next step — the clamped value,
-    or zero when not running, since that is what the wheel received.
+    or zero when not running, since that is what the wheel received. The supervisor engages only
+    once the inclinometer has delivered an angle: before that θ1 reads 0 but is unknown.
     """
 
     __slots__ = ("k0", "k1", "k2", "k3", "torque_limit_nm", "estimator", "limits",
-                 "supervisor", "theta1", "theta1_dot", "theta2_dot", "u_nm")
+                 "supervisor", "theta1", "theta1_dot", "theta2_dot", "u_nm", "measured")
 
     def __init__(self, gain: Gain, torque_limit_nm: float, estimator: DifferenceEstimator,
                  limits: Limits, supervisor: Supervisor) -> None:
@@ -33,11 +34,13 @@ class ControllerStep:
         self.supervisor = supervisor
         self.theta1 = self.theta1_dot = self.theta2_dot = 0.0
         self.u_nm = 0.0
+        self.measured = False
 
     def reset(self, now_ns: int) -> None:
         """Forget the estimator's history and the last command; sensors are timed from now."""
         self.estimator.reset(now_ns)
         self.u_nm = 0.0
+        self.measured = False
 
     def step(self, inclinometer: Sample | None, encoder: Sample | None, now_ns: int) -> float:
         """One cycle at time ``now_ns``: returns the torque to command [N m]."""
@@ -51,7 +54,10 @@ class ControllerStep:
                        now_ns - est.wheel_stamp_ns)
         if reason is not None:
             sup.latch(reason)
-        sup.engage_if(th1, self.limits)
+        if inclinometer is not None:
+            self.measured = True
+        if self.measured:
+            sup.engage_if(th1, self.limits)
         if sup.state == RUNNING:
             u = self.u_nm - (self.k0 * th1 + self.k1 * w1 + self.k2 * w2 + self.k3 * self.u_nm)
             limit = self.torque_limit_nm
