@@ -8,15 +8,17 @@ from __future__ import annotations
 from drivers.registry import Drivers
 from gpcd.config import Config
 from gpcd.controller import ControllerStep
-from gpcd.estimator import DifferenceEstimator
+from gpcd.estimator import make_estimator
 from gpcd.gpc import Gain
 from gpcd.safety import Limits, Supervisor
 from gpcd.telemetry import TelemetryRing
 
 
 def make_step(config: Config, gain: Gain, supervisor: Supervisor) -> ControllerStep:
-    """The controller step of ``config`` around ``gain``."""
-    return ControllerStep(gain, config.motor.torque_limit_nm, DifferenceEstimator(),
+    """The controller step of ``config`` around ``gain``, with the estimator ``estimator.kind``
+    designed for the nominal plant at the control period."""
+    estimator = make_estimator(config.plant, config.controller.period_s, config.estimator)
+    return ControllerStep(gain, config.motor.torque_limit_nm, estimator,  # type: ignore[arg-type]
                           Limits.from_config(config.safety), supervisor)
 
 
