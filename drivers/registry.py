@@ -18,13 +18,18 @@ ENTRY_POINT_GROUP = "gpcd.drivers"
 BUILTIN: dict[str, dict[str, str]] = {
     "inclinometer": {
         "sim": "sim.drivers:SimInclinometer",
+        "serial": "drivers.serial_inclinometer:SerialInclinometer",
     },
     "encoder": {
         "sim": "sim.drivers:SimEncoder",
+        "counter": "drivers.counter:CounterEncoder",
+        "can": "drivers.can_encoder:CanEncoder",
     },
     "motor": {
         "sim": "sim.drivers:SimMotor",
         "none": "drivers.none:NullMotor",
+        "iio-dac": "drivers.iio_dac:IioDac",
+        "can": "drivers.can_motor:CanMotor",
     },
 }
 

@@ -1,0 +1,204 @@
+"""One python-can bus per (interface, channel), shared by the CAN drivers built together.
+
+The encoder and the motor usually sit on one bus (often one drive): they share a :class:`CanLink`
+through ``DriverContext.shared``, so an interface that allows one handle per channel works and
+every received message is seen once. Whichever driver runs first in a cycle drains the receive
+queue without waiting (:meth:`CanLink.pump`) and hands each message to the handlers registered
+for its COB-ID. Error frames are counted; error-passive is a warning, bus-off a fault of every
+driver on the link.
+
+How bus-off reaches us: SocketCAN reports controller state changes as error frames (python-can's
+socketcan bus subscribes to all error classes), which :func:`drivers.canopen.decode_error_frame`
+reads; a send that keeps failing (a full transmit queue: nobody acknowledges) and a receive
+that raises (the interface went down) are faults too. The virtual bus of the tests has no error
+states, so the tests send the kernel's error frames onto it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import can
+
+from drivers.base import Clock, DriverContext, DriverError
+from drivers.canopen import (
+    ERROR_ACTIVE,
+    ERROR_BUS_OFF,
+    ERROR_PASSIVE,
+    ERROR_WARNING,
+    NMT_STATES,
+    OPERATIONAL,
+    decode_error_frame,
+    decode_heartbeat,
+)
+from gpcd.configreader import Section
+
+Handler = Callable[[can.Message, int], None]
+"""Called with a received message and its arrival time [ns, the loop's clock]."""
+
+MAX_MESSAGES = 256
+"""Messages drained per pump at most, so a flooded bus cannot stall the loop."""
+
+MAX_SEND_FAILURES = 3
+"""Consecutive failed sends before the link is a fault (one is a full queue, three a dead bus)."""
+
+class CanLink:
+    """A python-can bus opened by the first driver and shut by the last."""
+
+    def __init__(self, interface: str, channel: str, bitrate: int | None, clock: Clock) -> None:
+        self.interface = interface
+        self.channel = channel
+        self.bitrate = bitrate
+        self.clock = clock
+        self.bus: can.BusABC | None = None
+        self.users = 0
+        self.handlers: dict[int, list[Handler]] = {}
+        self.fault_reason: str | None = None
+        self.warning: str | None = None
+        self.error_frames = 0
+        self.error_passive = 0
+        self.received = 0
+        self.send_failures = 0
+        self.consecutive_send_failures = 0
+
+    @property
+    def name(self) -> str:
+        return f"{self.interface}:{self.channel}"
+
+    def subscribe(self, cob_id: int, handler: Handler) -> None:
+        self.handlers.setdefault(cob_id, []).append(handler)
+
+    def open(self) -> None:
+        if self.users == 0:
+            kwargs: dict[str, Any] = {"interface": self.interface, "channel": self.channel,
+                                      "receive_own_messages": False}
+            if self.bitrate is not None:
+                kwargs["bitrate"] = self.bitrate
+            try:
+                self.bus = can.Bus(**kwargs)
+            except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
+                raise DriverError(f"cannot open CAN bus {self.name}: {exc}") from None
+        self.users += 1
+
+    def close(self) -> None:
+        if self.users == 0:
+            return
+        self.users -= 1
+        if self.users == 0 and self.bus is not None:
+            self.bus.shutdown()
+            self.bus = None
+
+    def pump(self) -> None:
+        """Drain what has arrived, without waiting, to the handlers."""
+        bus = self.bus
+        if bus is None or self.fault_reason is not None:
+            return
+        handlers = self.handlers
+        for _ in range(MAX_MESSAGES):
+            try:
+                msg = bus.recv(0.0)
+            except (can.CanError, OSError) as exc:
+                self.fault_reason = f"CAN bus {self.name} lost: {exc}"
+                return
+            if msg is None:
+                return
+            now = self.clock()
+            self.received += 1
+            if msg.is_error_frame:
+                self._error_frame(msg)
+                if self.fault_reason is not None:
+                    return
+                continue
+            for handler in handlers.get(msg.arbitration_id, ()):
+                handler(msg, now)
+
+    def _error_frame(self, msg: can.Message) -> None:
+        self.error_frames += 1
+        state = decode_error_frame(msg.arbitration_id, msg.data)
+        if state == ERROR_BUS_OFF:
+            self.fault_reason = f"CAN bus {self.name} is bus-off"
+        elif state == ERROR_PASSIVE:
+            self.error_passive += 1
+            self.warning = f"CAN bus {self.name} is error-passive"
+        elif state == ERROR_WARNING:
+            self.warning = f"CAN bus {self.name} reached the error warning level"
+        elif state == ERROR_ACTIVE:
+            self.warning = None
+
+    def send(self, msg: can.Message) -> None:
+        """Send without waiting; repeated failures make the link a fault."""
+        bus = self.bus
+        if bus is None:
+            return
+        try:
+            # Tried even after a fault: a zero setpoint may still get through.
+            bus.send(msg, timeout=0.0)
+        except (can.CanError, OSError) as exc:
+            self.send_failures += 1
+            self.consecutive_send_failures += 1
+            if self.consecutive_send_failures >= MAX_SEND_FAILURES:
+                self.fault_reason = (f"CAN bus {self.name}: {self.consecutive_send_failures} "
+                                     f"sends failed in a row: {exc}")
+            return
+        self.consecutive_send_failures = 0
+
+    def counters(self) -> dict[str, int]:
+        return {"received": self.received, "error_frames": self.error_frames,
+                "error_passive": self.error_passive, "send_failures": self.send_failures}
+
+
+def link_options(options: Section, ctx: DriverContext) -> CanLink:
+    """The link named by a CAN driver's ``interface``, ``channel``, ``bitrate`` keys, shared with
+    the other CAN drivers of ``ctx``."""
+    interface = options.string("interface", "socketcan")
+    channel = options.string("channel", "can0")
+    bitrate = options.optional_integer("bitrate", minval=10_000, maxval=1_000_000)
+    key = f"can.link:{interface}:{channel}"
+    link: CanLink | None = ctx.shared.get(key)
+    if link is None:
+        link = ctx.shared[key] = CanLink(interface, channel, bitrate, ctx.clock)
+    elif bitrate is not None and link.bitrate is not None and bitrate != link.bitrate:
+        raise options.error("bitrate", f"{bitrate} differs from the {link.bitrate} of another "
+                            f"driver on {interface}:{channel}")
+    elif link.bitrate is None:
+        link.bitrate = bitrate
+    return link
+
+
+class HeartbeatWatch:
+    """The heartbeat of one node: its loss, a reboot or a fall out of operational is a fault."""
+
+    def __init__(self, node_id: int, timeout_ns: int, clock: Clock) -> None:
+        self.node_id = node_id
+        self.timeout_ns = timeout_ns
+        self.clock = clock
+        self.last_ns = 0
+        self.state = -1
+        self.beats = 0
+        self.fault_reason: str | None = None
+
+    def start(self) -> None:
+        """The silence is timed from now (the node has one timeout to send its first beat)."""
+        self.last_ns = self.clock()
+
+    def on_message(self, msg: can.Message, now_ns: int) -> None:
+        state = decode_heartbeat(msg.data)
+        if state is None:
+            return
+        self.last_ns = now_ns
+        self.beats += 1
+        previous, self.state = self.state, state
+        if state == 0 and previous != -1:
+            self.fault_reason = f"CAN node {self.node_id} rebooted (boot-up message)"
+        elif previous == OPERATIONAL and state != OPERATIONAL:
+            self.fault_reason = (f"CAN node {self.node_id} left operational for "
+                                 f"{NMT_STATES.get(state, hex(state))}")
+
+    def check(self, now_ns: int) -> str | None:
+        """The fault reason, if any, at ``now_ns``."""
+        silent_ns = now_ns - self.last_ns
+        if self.fault_reason is None and self.timeout_ns and silent_ns > self.timeout_ns:
+            self.fault_reason = (f"no heartbeat from CAN node {self.node_id} for "
+                                 f"{silent_ns * 1e-9:.3f} s")
+        return self.fault_reason

@@ -1,0 +1,152 @@
+"""``kind: serial`` inclinometer: a sensor on a serial line (pyserial: a path or any pyserial URL).
+
+The framing is configuration (:mod:`drivers.frames`): ``format: binary`` frames with a header,
+an angle field and a checksum, or ``format: ascii`` lines. A poll writes the ``poll`` request (for
+request/response sensors), reads whatever has arrived without waiting, and keeps the newest valid
+reading, stamped on arrival with the loop's clock. The mounting: θ1 = sign × (reading − offset_deg).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import serial
+
+from drivers.base import DriverContext, DriverError, Inclinometer, Sample
+from drivers.frames import (
+    CHECKSUM_LENGTHS,
+    FIELD_TYPES,
+    BinaryFormat,
+    BinaryScanner,
+    LineScanner,
+    compile_pattern,
+    parse_hex,
+)
+from gpcd.configreader import Section
+
+MAX_READ = 4096
+"""Bytes read per poll at most: a backlog after a stall is drained over a few cycles instead of
+one long one (the newest frame wins either way)."""
+
+
+def binary_format(options: Section) -> BinaryFormat:
+    """The ``format: binary`` keys of a serial section (header, frame_length, field, checksum)."""
+    header = hex_bytes(options, "header", "55 53")
+    field = options.section("field")
+    fmt_args: dict[str, Any] = {
+        "header": header,
+        "frame_length": options.integer("frame_length", 8, minval=len(header) + 1, maxval=1024),
+        "offset": field.integer("offset", len(header), minval=0, maxval=1023),
+        "type": field.choice("type", "int16le", tuple(FIELD_TYPES)),
+        "scale": field.number("scale", 0.01),
+        "checksum": options.choice("checksum", "none", tuple(CHECKSUM_LENGTHS)),
+    }
+    field.finish()
+    if fmt_args["scale"] == 0.0:
+        raise field.error("scale", "must not be 0")
+    try:
+        return BinaryFormat(**fmt_args)
+    except ValueError as exc:
+        raise field.error("offset", str(exc)) from None
+
+
+def hex_bytes(options: Section, name: str, default: str) -> bytes:
+    text = options.string(name, default)
+    try:
+        return parse_hex(text)
+    except ValueError:
+        raise options.error(name, f"must be hex bytes such as \"55 53\", not {text!r}") from None
+
+
+class SerialInclinometer(Inclinometer):
+    """θ1 from a serial inclinometer; ``scanner`` is a :class:`BinaryScanner` or
+    :class:`LineScanner`."""
+
+    def __init__(self, port: str, baudrate: int, scanner: BinaryScanner | LineScanner,
+                 clock: Any, *, request: bytes = b"", offset_deg: float = 0.0, sign: int = 1,
+                 exclusive: bool = True, low_latency: bool = True) -> None:
+        self.port = port
+        self.baudrate = baudrate
+        self.scanner = scanner
+        self.clock = clock
+        self.request = request
+        self.offset_deg = offset_deg
+        self.rad_per_deg = sign * math.pi / 180.0
+        self.exclusive = exclusive
+        self.low_latency = low_latency
+        self.low_latency_active = False
+        self.sample = Sample()
+        self.samples = 0
+        self.serial: serial.SerialBase | None = None
+
+    @classmethod
+    def from_options(cls, options: Section, ctx: DriverContext) -> SerialInclinometer:
+        port = options.string("port", "/dev/ttyUSB0")
+        baudrate = options.integer("baudrate", 115200, minval=50, maxval=12_000_000)
+        fmt = options.choice("format", "binary", ("binary", "ascii"))
+        scanner: BinaryScanner | LineScanner
+        if fmt == "binary":
+            scanner = BinaryScanner(binary_format(options))
+        else:
+            try:
+                scanner = LineScanner(compile_pattern(options.optional_string("pattern")))
+            except ValueError as exc:
+                raise options.error("pattern", str(exc)) from None
+        return cls(port, baudrate, scanner, ctx.clock,
+                   request=hex_bytes(options, "poll", ""),
+                   offset_deg=options.number("offset_deg", 0.0, minval=-180.0, maxval=180.0),
+                   sign=options.sign("sign"),
+                   exclusive=options.boolean("exclusive", True),
+                   low_latency=options.boolean("low_latency", True))
+
+    def open(self) -> None:
+        try:
+            ser = serial.serial_for_url(self.port, baudrate=self.baudrate, timeout=0,
+                                        write_timeout=0, exclusive=self.exclusive)
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise DriverError(f"inclinometer: cannot open {self.port}: {exc}") from None
+        if self.low_latency and hasattr(ser, "set_low_latency_mode"):
+            try:
+                ser.set_low_latency_mode(True)
+                self.low_latency_active = True
+            except (ValueError, OSError, NotImplementedError):
+                # ptys and some USB adapters have no ASYNC_LOW_LATENCY: optional by design.
+                self.low_latency_active = False
+        ser.reset_input_buffer()
+        self.serial = ser
+
+    def close(self) -> None:
+        if self.serial is not None:
+            self.serial.close()
+            self.serial = None
+
+    def poll(self) -> Sample | None:
+        ser = self.serial
+        if ser is None or self.fault_reason is not None:
+            return None
+        try:
+            if self.request:
+                ser.write(self.request)
+            waiting = ser.in_waiting
+            if not waiting:
+                return None
+            data = ser.read(waiting if waiting < MAX_READ else MAX_READ)
+        except (serial.SerialException, OSError) as exc:
+            self.fault_reason = f"inclinometer {self.port} lost: {exc}"
+            return None
+        now = self.clock()
+        scanner = self.scanner
+        degrees = scanner.feed(data)
+        self.bad_bytes = scanner.bad_bytes
+        if degrees is None:
+            return None
+        s = self.sample
+        s.value = (degrees - self.offset_deg) * self.rad_per_deg
+        s.stamp_ns = now
+        self.samples += 1
+        return s
+
+    def counters(self) -> dict[str, int]:
+        return {"samples": self.samples, "frames": self.scanner.frames,
+                "bad_bytes": self.bad_bytes, "low_latency": int(self.low_latency_active)}
