@@ -15,7 +15,8 @@ import numpy as np
 from drivers.base import DriverContext
 from drivers.registry import build_all
 from gpcd.clock import VirtualClock
-from gpcd.config import Config
+from gpcd.config import ROLES, Config
+from gpcd.configreader import ConfigError
 from gpcd.cycle import Cycle, make_step
 from gpcd.design import gain_for
 from gpcd.safety import FAULT, Supervisor
@@ -50,12 +51,19 @@ class SimRun:
 
 
 def run(config: Config, duration_s: float, out: str | Path | None = None) -> SimRun:
-    """Simulate ``duration_s`` [s] of ``config`` (its drivers must be sim); write ``out`` CSV."""
+    """Simulate ``duration_s`` [s] of ``config``; write ``out`` CSV.
+
+    Every driver of ``config`` must be ``kind: sim``, else :class:`ConfigError` by dotted key.
+    """
+    for role in ROLES:
+        spec = config.drivers.spec(role)
+        if spec.kind != "sim":
+            # A dry-run motor would leave the plant undriven; a real driver has no plant.
+            raise ConfigError(config.source, f"drivers.{role}.kind",
+                              f"gpcd simulate needs kind: sim, not {spec.kind!r}")
     gain = gain_for(config)
     clock = VirtualClock()
     drivers = build_all(DriverContext(config, clock))
-    if getattr(drivers.inclinometer, "truth", None) is None:
-        raise ValueError("gpcd simulate needs the sim drivers (drivers.*.kind: sim)")
     supervisor = Supervisor(armed=True)
     step = make_step(config, gain, supervisor)
     period_ns = round(config.controller.period_s * 1e9)

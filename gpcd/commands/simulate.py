@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from gpcd import simulate
-from gpcd.cli import EXIT_OK, UsageError, add_common, config_of, positive_float, print_json
+from gpcd.cli import EXIT_OK, add_common, config_of, positive_float, print_json
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -18,11 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def main(args: argparse.Namespace) -> int:
-    config = config_of(args)
-    try:
-        result = simulate.run(config, args.duration, args.out)
-    except ValueError as exc:
-        raise UsageError(f"{config.source}: {exc}") from None
+    result = simulate.run(config_of(args), args.duration, args.out)
     if args.json:
         print_json(result.summary.to_json())
     else:

@@ -1,0 +1,199 @@
+"""gpcd.simulate and ``gpcd simulate``: the paper's §4 scenarios on the nonlinear plant, a fall as
+a result, the JSON summary contract and the telemetry CSV — summaries re-derived here from the
+telemetry, never compared with an earlier run's output."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from gpcd.config import parse
+from gpcd.configreader import ConfigError
+from gpcd.simulate import SimRun, run
+
+Cli = Callable[[list[Any]], Any]
+"""The ``cli`` fixture of conftest.py: runs gpcd in-process, returns (status, out, err)."""
+
+SUMMARY_KEYS = {"stable", "final_tilt_deg", "settling_time_s", "peak_torque_nm",
+                "peak_wheel_speed_rad_s", "steps", "fault"}
+CSV_COLUMNS = ("cycle", "t", "theta1", "theta1_dot", "theta2_dot", "u", "voltage",
+               "wake_latency_us", "work_us", "state", "theta1_true", "theta1_dot_true",
+               "theta2_dot_true")
+
+
+def simulate(duration_s: float, sim: str = "", other: str = "") -> SimRun:
+    """Run with ``sim.sensors: ideal`` plus the given ``sim`` keys and other sections."""
+    text = "sim:\n  sensors: ideal\n" + "".join(f"  {line}\n" for line in sim.splitlines())
+    return run(parse(text + other, "<test>"), duration_s)
+
+
+def settling_time(t: np.ndarray, theta1_rad: np.ndarray) -> float | None:
+    """The first t after which |θ1| ≤ 0.5° holds to the end (None if the last sample is out)."""
+    inside = np.abs(np.degrees(theta1_rad)) <= 0.5
+    if not inside[-1]:
+        return None
+    out = np.nonzero(~inside)[0]
+    return 0.0 if out.size == 0 else float(t[out[-1] + 1])
+
+
+@pytest.fixture(scope="module")
+def nominal() -> SimRun:
+    return simulate(5.0)
+
+
+def test_scenario_1_settles_within_about_a_second(nominal: SimRun) -> None:
+    """Paper §4.1: from 18°, |θ1| ≤ 0.5° within about 1 s and thereafter; no fault."""
+    c = nominal.columns
+    assert c["theta1_true"][0] == pytest.approx(math.radians(18.0))
+    settle = settling_time(c["t"], c["theta1_true"])
+    assert settle is not None and settle <= 1.1
+    assert np.max(np.abs(np.degrees(c["theta1_true"][c["t"] >= 1.1]))) <= 0.5
+    s = nominal.summary
+    assert s.stable and s.fault is None
+    assert s.settling_time_s == pytest.approx(settle)
+    assert s.steps == 500 == c["t"].size
+
+
+def test_summary_is_derived_from_the_run(nominal: SimRun) -> None:
+    """Peaks and the final tilt recomputed from the telemetry columns."""
+    c, s = nominal.columns, nominal.summary
+    assert s.final_tilt_deg == pytest.approx(math.degrees(c["theta1_true"][-1]), abs=1e-12)
+    assert s.peak_torque_nm == pytest.approx(np.max(np.abs(c["u"])))
+    assert 0.0 < s.peak_torque_nm <= 2.5
+    assert s.peak_wheel_speed_rad_s == pytest.approx(np.max(np.abs(c["theta2_dot_true"])))
+    assert s.peak_wheel_speed_rad_s > 10.0
+
+
+def test_ideal_sensors_give_exact_angles_and_backward_differences(nominal: SimRun) -> None:
+    """With ideal sensors θ1 is exact and θ̇1 the backward difference of the true angle."""
+    c = nominal.columns
+    np.testing.assert_array_equal(c["theta1"], c["theta1_true"])
+    diff = np.diff(c["theta1_true"]) / 0.01
+    np.testing.assert_allclose(c["theta1_dot"][1:], diff, rtol=1e-9, atol=1e-12)
+    assert c["theta1_dot"][0] == 0.0
+
+
+@pytest.mark.parametrize("inertia_error", [0.10, 0.45])
+def test_scenario_2_inertia_error_is_stable(inertia_error: float) -> None:
+    """Paper §4.2: ΔI of 10 % and 45 % in the plant only are stabilised."""
+    r = simulate(6.0, f"inertia_error: {inertia_error}")
+    assert r.summary.stable and r.summary.fault is None
+    assert settling_time(r.columns["t"], r.columns["theta1_true"]) is not None
+
+
+def test_scenario_2_45_percent_is_measurably_slower(nominal: SimRun) -> None:
+    """ΔI = 45 % settles at least 1.5× later than nominal (the paper: 'slightly slower')."""
+    slow = simulate(6.0, "inertia_error: 0.45")
+    t_nominal = settling_time(nominal.columns["t"], nominal.columns["theta1_true"])
+    t_slow = settling_time(slow.columns["t"], slow.columns["theta1_true"])
+    assert t_nominal is not None and t_slow is not None
+    assert t_slow > 1.5 * t_nominal
+
+
+def test_a_fall_is_a_result_with_a_fault() -> None:
+    """A torque limit of 2.5 mN m cannot hold 18°: the run ends at the tilt fault, with zero
+    torque in that last cycle, and the summary says so."""
+    r = simulate(5.0, other="motor: {voltage_limit: 0.01}\n")
+    s, c = r.summary, r.columns
+    assert not s.stable
+    assert s.fault is not None and "max_tilt_deg" in s.fault
+    assert s.settling_time_s is None
+    assert s.steps == c["t"].size < 500
+    assert math.degrees(abs(c["theta1"][-1])) > 35.0
+    assert c["u"][-1] == 0.0
+    assert s.peak_torque_nm == pytest.approx(0.0025)
+
+
+def test_the_cli_json_summary_contract(cli: Cli,
+                                       tmp_path: Path) -> None:
+    """``gpcd simulate --json`` prints exactly DESIGN.md's keys with their types; exit 0."""
+    r = cli(["simulate", "--duration", "2", "--json"])
+    assert r.status == 0 and r.err == ""
+    summary = json.loads(r.out)
+    assert set(summary) == SUMMARY_KEYS
+    assert summary["stable"] is True and summary["fault"] is None
+    assert isinstance(summary["steps"], int) and summary["steps"] == 200
+    for key in ("final_tilt_deg", "settling_time_s", "peak_torque_nm", "peak_wheel_speed_rad_s"):
+        assert isinstance(summary[key], float)
+
+
+def test_the_cli_reports_a_fall_with_exit_0(cli: Cli,
+                                            write_config: Callable[..., Path]) -> None:
+    path = write_config("motor: {voltage_limit: 0.01}\n")
+    r = cli(["simulate", "--config", path, "--duration", "3", "--json"])
+    assert r.status == 0
+    summary = json.loads(r.out)
+    assert summary["stable"] is False and summary["settling_time_s"] is None
+    assert "max_tilt_deg" in summary["fault"]
+
+
+def test_the_readable_summary(cli: Cli) -> None:
+    r = cli(["simulate", "--duration", "3"])
+    assert r.status == 0
+    assert r.out.startswith("stable after 300 cycles")
+    assert "settling (0.5°)" in r.out
+
+
+def test_csv_rows_columns_and_time(cli: Cli,
+                                   tmp_path: Path) -> None:
+    """``--out``: DESIGN.md's columns, one row per cycle, ``cycle`` consecutive from 0, t = cycle·T,
+    voltage = u / torque_per_volt, the state by name; and --json's steps equal the rows."""
+    out = tmp_path / "run.csv"
+    r = cli(["simulate", "--duration", "1.5", "--out", out, "--json"])
+    assert r.status == 0
+    with open(out, newline="", encoding="ascii") as f:
+        reader = csv.DictReader(f)
+        assert reader.fieldnames is not None
+        assert set(CSV_COLUMNS) <= set(reader.fieldnames)
+        assert reader.fieldnames[:2] == ["cycle", "t"]
+        rows = list(reader)
+    assert len(rows) == 150 == json.loads(r.out)["steps"]
+    assert [int(row["cycle"]) for row in rows] == list(range(150))
+    for row in rows:
+        assert float(row["t"]) == pytest.approx(int(row["cycle"]) * 0.01, abs=1e-12)
+        assert float(row["voltage"]) == pytest.approx(float(row["u"]) / 0.25, rel=1e-8,
+                                                      abs=1e-12)
+        assert row["state"] == "running"
+    assert float(rows[0]["theta1_true"]) == pytest.approx(math.radians(18.0), rel=1e-8)
+
+
+@pytest.mark.parametrize(("section", "kind"), [("motor", "none")])
+def test_non_sim_drivers_are_refused(section: str, kind: str,
+                                     cli: Cli,
+                                     write_config: Callable[..., Path]) -> None:
+    """A dry-run motor would leave the plant undriven: refused by dotted key, exit 2, one line."""
+    path = write_config(f"drivers:\n  {section}: {{kind: {kind}}}\n")
+    r = cli(["simulate", "--config", path, "--json"])
+    assert r.status == 2 and r.out == ""
+    assert r.err.count("\n") == 1
+    assert str(path) in r.err and f"drivers.{section}.kind" in r.err and "sim" in r.err
+    with pytest.raises(ConfigError):
+        run(parse(f"drivers:\n  {section}: {{kind: {kind}}}\n", "<test>"), 1.0)
+
+
+def test_unknown_driver_option_is_named_once(cli: Cli,
+                                             write_config: Callable[..., Path]) -> None:
+    """A sim driver's unknown option is refused when the drivers are built, the file named once."""
+    path = write_config("drivers:\n  inclinometer: {kind: sim, port: /dev/ttyUSB0}\n")
+    r = cli(["simulate", "--config", path])
+    assert r.status == 2
+    assert r.err.count("\n") == 1 and r.err.count(str(path)) == 1
+    assert "drivers.inclinometer.port" in r.err and "unknown key" in r.err
+
+
+def test_stable_means_the_whole_last_second() -> None:
+    """1.5 s settles at about 1 s, but the last second [0.5, 1.5) holds larger tilts: not stable,
+    although the final tilt is small and there is no fault."""
+    r = simulate(1.5)
+    c = r.columns
+    last = c["t"] > c["t"][-1] - 1.0
+    assert np.max(np.abs(np.degrees(c["theta1_true"][last]))) > 0.5
+    assert abs(r.summary.final_tilt_deg) < 0.5 and r.summary.fault is None
+    assert r.summary.stable is False
