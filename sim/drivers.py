@@ -1,6 +1,8 @@
 """``kind: sim`` drivers for the three roles, reading and driving one shared :class:`SimRig`.
 
-With ``sim.sensors: ideal`` each poll returns the plant's exact angle, stamped now.
+With ``sim.sensors: ideal`` each poll returns the plant's exact angle, stamped now; with
+``realistic`` the newest sample the rig's sensor model has delivered by now (:mod:`sim.sensors`),
+or None when none arrived since the last poll.
 """
 
 from __future__ import annotations
@@ -35,8 +37,14 @@ class SimInclinometer(_SimSensor, Inclinometer):
 
     def poll(self) -> Sample | None:
         s = self.sample
-        s.stamp_ns = self.rig.sync()
-        s.value = self.rig.plant.theta1
+        rig = self.rig
+        now = rig.sync()
+        model = rig.inclinometer
+        if model is None:
+            s.stamp_ns = now
+            s.value = rig.plant.theta1
+        elif not model.poll(now, s):
+            return None
         self.samples += 1
         return s
 
@@ -50,8 +58,14 @@ class SimEncoder(_SimSensor, WheelEncoder):
 
     def poll(self) -> Sample | None:
         s = self.sample
-        s.stamp_ns = self.rig.sync()
-        s.value = self.rig.plant.theta2
+        rig = self.rig
+        now = rig.sync()
+        model = rig.encoder
+        if model is None:
+            s.stamp_ns = now
+            s.value = rig.plant.theta2
+        elif not model.poll(s):
+            return None
         self.samples += 1
         return s
 
@@ -69,7 +83,7 @@ class SimMotor(MotorOutput):
 
     def write(self, torque_nm: float) -> None:
         self.rig.sync()
-        self.rig.plant.set_torque(torque_nm)
+        self.rig.command(torque_nm)
         self.writes += 1
 
     def counters(self) -> dict[str, int]:

@@ -32,6 +32,9 @@ class Plant:
         self.params = params
         self.inertia = params.inertia * (1.0 + inertia_error)
         self.ml = params.ml
+        self.ml_lateral = 0.0
+        """m d sin φ [kg m] of masses off the body's axis (:mod:`sim.disturbances`): their gravity
+        torque m g d sin(θ1 + φ) is ml's share in sin θ1 plus this one's in cos θ1."""
         self.i2 = params.i2
         self.g = params.g
         self.torque_limit_nm = torque_limit_nm
@@ -58,7 +61,9 @@ class Plant:
         """(θ̈1, θ̈2) at time t [s] and body angle θ1 [rad] under the held torque: eq (1)."""
         c1 = self.external_torque(t) if self.external_torque is not None else 0.0
         c2 = self.torque_nm
-        acc1 = (self.ml * self.g * math.sin(theta1) + c1 - c2) / self.inertia
+        g = self.g
+        acc1 = (self.ml * g * math.sin(theta1) + self.ml_lateral * g * math.cos(theta1)
+                + c1 - c2) / self.inertia
         return acc1, c2 / self.i2 - acc1
 
     def advance(self, dt_s: float) -> None:

@@ -4,33 +4,65 @@ Whichever driver is called first in a cycle brings the plant up to the clock's t
 last torque command over the interval (a zero-order hold, as a drive does). In ``gpcd simulate``
 the clock is virtual and advances one period per cycle; in the daemon it is the monotonic clock,
 so the loop's real timing acts on the simulated pendulum.
+
+On the way to the clock's time the plant stops at every event — a sensor's sampling instant, a
+disturbance starting or ending — so sensors sample at their own rates in plant time, whatever the
+poll intervals, and a push begins exactly when it should.
 """
 
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from drivers.base import Clock, DriverContext
 from gpcd.config import Config
+from sim.disturbances import schedule
 from sim.plant import Plant
+from sim.sensors import NEVER_NS, DriveSim, EncoderSim, InclinometerSim
 
 _SHARED_KEY = "sim.rig"
 
 
 class SimRig:
-    """The plant of :mod:`sim.plant`, started at ``sim.initial_tilt_deg``, and its clock."""
+    """The plant of :mod:`sim.plant`, started at ``sim.initial_tilt_deg``, its clock, its
+    disturbances and — with ``sim.sensors: realistic`` — its sensor and drive models."""
 
     def __init__(self, config: Config, clock: Clock) -> None:
         self.clock = clock
+        sim = config.sim
+        realistic = sim.sensors == "realistic"
+        model = sim.sensor_model
+        torque_limit = config.motor.torque_limit_nm
+        if realistic:
+            torque_limit = min(torque_limit, model.drive.torque_limit_nm)
+        self.c1_nm = 0.0
         self.plant = Plant(
             config.plant,
-            inertia_error=config.sim.inertia_error,
-            torque_limit_nm=config.motor.torque_limit_nm,
-            max_step_s=config.sim.max_step_s,
+            inertia_error=sim.inertia_error,
+            torque_limit_nm=torque_limit,
+            max_step_s=sim.max_step_s,
+            external_torque=self._external_torque if sim.disturbances else None,
         )
-        self.plant.set_state(theta1=math.radians(config.sim.initial_tilt_deg))
+        self.plant.set_state(theta1=math.radians(sim.initial_tilt_deg))
+        self.base_inertia = self.plant.inertia
+        self.base_ml = self.plant.ml
         self.start_ns = clock()
         self.synced_ns = self.start_ns
+        self.command_nm = 0.0
+        self.schedule = schedule(sim.disturbances)
+        self.event_index = 0
+        self.next_disturbance_ns = self._disturbance_time(0)
+        self.inclinometer: InclinometerSim | None = None
+        self.encoder: EncoderSim | None = None
+        self.drive: DriveSim | None = None
+        if realistic:
+            rng = np.random.default_rng(sim.seed)
+            self.inclinometer = InclinometerSim(model.inclinometer, rng, self.start_ns)
+            self.encoder = EncoderSim(model.encoder, self.start_ns)
+            self.drive = DriveSim(model.drive)
+        self.next_event_ns = self._next_event()
 
     @classmethod
     def shared(cls, ctx: DriverContext) -> SimRig:
@@ -40,10 +72,62 @@ class SimRig:
             rig = ctx.shared[_SHARED_KEY] = cls(ctx.config, ctx.clock)
         return rig  # type: ignore[no-any-return]
 
+    def _external_torque(self, t_s: float) -> float:
+        return self.c1_nm
+
+    def _disturbance_time(self, index: int) -> int:
+        times = self.schedule.times_ns
+        return self.start_ns + times[index] if index < len(times) else NEVER_NS
+
+    def _next_event(self) -> int:
+        t = self.next_disturbance_ns
+        if self.inclinometer is not None and self.inclinometer.next_ns < t:
+            t = self.inclinometer.next_ns
+        if self.encoder is not None and self.encoder.next_ns < t:
+            t = self.encoder.next_ns
+        return t
+
+    def _on_event(self, t_ns: int) -> None:
+        plant = self.plant
+        incl, enc = self.inclinometer, self.encoder
+        if t_ns == self.next_disturbance_ns:
+            s, i = self.schedule, self.event_index
+            self.c1_nm = s.torque_nm[i]
+            plant.inertia = self.base_inertia + s.inertia[i]
+            plant.ml = self.base_ml + s.ml[i]
+            plant.ml_lateral = s.ml_lateral[i]
+            self.event_index = i + 1
+            self.next_disturbance_ns = self._disturbance_time(i + 1)
+        if incl is not None and t_ns == incl.next_ns:
+            incl.tick(t_ns, plant.theta1)
+        if enc is not None and t_ns == enc.next_ns:
+            enc.tick(t_ns, plant.theta2)
+        if self.drive is not None and self.drive.back_emf:
+            # The back-EMF follows the wheel: re-evaluate the delivered torque at every event.
+            plant.set_torque(self.drive.torque(self.command_nm, plant.theta2_dot))
+        self.next_event_ns = self._next_event()
+
     def sync(self) -> int:
-        """Advance the plant to the clock's present; returns that time [ns]."""
+        """Advance the plant to the clock's present, through every event; returns that time [ns]."""
         now = self.clock()
         if now > self.synced_ns:
-            self.plant.advance((now - self.synced_ns) * 1e-9)
-            self.synced_ns = now
+            plant = self.plant
+            while self.next_event_ns <= now:
+                t = self.next_event_ns
+                if t > self.synced_ns:
+                    plant.advance((t - self.synced_ns) * 1e-9)
+                    self.synced_ns = t
+                self._on_event(t)
+            if now > self.synced_ns:
+                plant.advance((now - self.synced_ns) * 1e-9)
+                self.synced_ns = now
         return now
+
+    def command(self, torque_nm: float) -> None:
+        """Hold ``torque_nm`` [N m] on the wheel from now on, as the drive delivers it."""
+        self.command_nm = torque_nm
+        drive = self.drive
+        if drive is None:
+            self.plant.set_torque(torque_nm)
+        else:
+            self.plant.set_torque(drive.torque(torque_nm, self.plant.theta2_dot))
