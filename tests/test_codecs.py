@@ -1,0 +1,207 @@
+"""Wire codecs, byte-exact: inclinometer frames and lines, unwrapping, CANopen, error frames."""
+
+from __future__ import annotations
+
+import random
+import struct
+
+import pytest
+
+from drivers import canopen
+from drivers.frames import (
+    BinaryFormat,
+    BinaryScanner,
+    LineScanner,
+    checksum_bytes,
+    compile_pattern,
+    crc16_modbus,
+    decode_ascii,
+    decode_binary,
+    encode_ascii,
+    encode_binary,
+    parse_hex,
+    sum8,
+    xor8,
+)
+from drivers.unwrap import Unwrapper, wrap_delta
+
+
+def crc16_bitwise(data: bytes) -> int:
+    """CRC-16/MODBUS bit by bit, independent of the table-driven one."""
+    crc = 0xFFFF
+    for b in data:
+        crc ^= b
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0xA001 if crc & 1 else crc >> 1
+    return crc
+
+
+FMT = BinaryFormat(header=b"\x55\x53", frame_length=8, offset=2, type="int16le", scale=0.01,
+                   checksum="crc16-modbus")
+
+
+def test_checksums_against_published_values() -> None:
+    assert crc16_modbus(b"123456789") == 0x4B37  # the CRC catalogue's check value
+    # A Modbus RTU request from the specification's examples: 01 03 00 00 00 0A C5 CD.
+    assert checksum_bytes("crc16-modbus", bytes.fromhex("01030000000A")) == b"\xc5\xcd"
+    assert sum8(b"\xff\x02\x10") == 0x11
+    assert xor8(b"\x0f\xf0\x55") == 0xAA
+    data = bytes(random.Random(1).randrange(256) for _ in range(300))
+    assert crc16_modbus(data) == crc16_bitwise(data)
+
+
+def test_encode_binary_byte_exact() -> None:
+    frame = encode_binary(FMT, 12.34)
+    body = b"\x55\x53\xd2\x04\x00\x00"  # 1234 = 0x04d2, little-endian
+    assert frame == body + crc16_bitwise(body).to_bytes(2, "little")
+    be = BinaryFormat(b"\xaa", 7, 1, "float32be", 1.0, "sum8")
+    f = encode_binary(be, -1.5)
+    assert f == b"\xaa" + struct.pack(">f", -1.5) + b"\x00" + bytes((sum8(f[:6]),))
+    x = BinaryFormat(b"\x68", 6, 1, "int32be", 0.001, "xor8")
+    f = encode_binary(x, -0.002)
+    assert f[:5] == b"\x68\xff\xff\xff\xfe" and f[5] == 0x68 ^ 0xFF ^ 0xFF ^ 0xFF ^ 0xFE
+
+
+@pytest.mark.parametrize("type_", ["int16le", "int16be", "uint16le", "uint16be", "int32le",
+                                   "int32be", "float32le", "float32be"])
+@pytest.mark.parametrize("checksum", ["none", "sum8", "xor8", "crc16-modbus"])
+def test_binary_round_trip_every_type_and_checksum(type_: str, checksum: str) -> None:
+    fmt = BinaryFormat(b"\x55\x53", 10, 3, type_, 0.01, checksum)
+    degrees = 12.25
+    frame = encode_binary(fmt, degrees, filler=b"\x07")
+    assert frame[2] == 7
+    assert decode_binary(fmt, frame) == pytest.approx(degrees, abs=1e-6)
+
+
+def test_decode_binary_rejects_bad_frames() -> None:
+    frame = encode_binary(FMT, -3.0)
+    assert decode_binary(FMT, frame) == pytest.approx(-3.0)
+    for i in range(len(frame)):
+        corrupted = bytearray(frame)
+        corrupted[i] ^= 0x01
+        assert decode_binary(FMT, corrupted) is None, i
+    assert decode_binary(FMT, frame[:-1]) is None
+    nan = BinaryFormat(b"\x55", 5, 1, "float32le", 1.0, "none")
+    assert decode_binary(nan, b"\x55" + struct.pack("<f", float("nan"))) is None
+
+
+def test_format_refuses_a_field_over_the_checksum() -> None:
+    with pytest.raises(ValueError, match="offset"):
+        BinaryFormat(b"\x55\x53", 6, 3, "int16le", 1.0, "crc16-modbus")
+    with pytest.raises(ValueError, match="offset"):
+        BinaryFormat(b"\x55\x53", 8, 1, "int16le", 1.0, "none")
+    assert parse_hex("55 53") == parse_hex("0x55,0x53") == b"\x55\x53"
+
+
+def test_scanner_resynchronises_after_garbage_truncation_and_bad_checksums() -> None:
+    good = [encode_binary(FMT, d) for d in (1.0, 2.0, 3.0, 4.0)]
+    bad_crc = bytearray(encode_binary(FMT, 99.0))
+    bad_crc[-1] ^= 0xFF
+    garbage = b"\x00\x55\x12\x53\xff"  # a lone header byte, not a header
+    stream = (garbage + good[0] + good[1][:5] + good[2] + bytes(bad_crc) + b"\x55\x53"
+              + good[3])
+    scanner = BinaryScanner(FMT)
+    assert scanner.feed(stream) == pytest.approx(4.0)
+    assert scanner.frames == 3
+    # garbage + the truncated frame + the bad frame + the stray header: everything but 3 frames.
+    assert scanner.bad_bytes == len(stream) - 3 * FMT.frame_length
+    assert scanner.feed(b"") is None
+
+
+def test_scanner_byte_by_byte_keeps_split_headers() -> None:
+    stream = b"\x55" + b"".join(encode_binary(FMT, d) for d in (0.5, -0.5, 7.25))
+    scanner = BinaryScanner(FMT)
+    values = [v for b in stream if (v := scanner.feed(bytes((b,)))) is not None]
+    assert values == pytest.approx([0.5, -0.5, 7.25])
+    assert scanner.bad_bytes == 1
+    assert len(scanner.buffer) == 0
+
+
+def test_scanner_keeps_the_newest_and_the_unfinished_frame() -> None:
+    scanner = BinaryScanner(FMT)
+    frames = b"".join(encode_binary(FMT, d) for d in (1.0, 2.0)) + encode_binary(FMT, 3.0)[:4]
+    assert scanner.feed(frames) == pytest.approx(2.0)
+    assert len(scanner.buffer) == 4
+    assert scanner.feed(encode_binary(FMT, 3.0)[4:]) == pytest.approx(3.0)
+    assert scanner.bad_bytes == 0
+
+
+def test_ascii_lines() -> None:
+    default = compile_pattern(None)
+    assert decode_ascii(default, b"X=-12.5 deg") == -12.5
+    assert decode_ascii(default, b"no number") is None
+    custom = compile_pattern(r"Y:\s*([-+]?\d+\.\d+)")
+    assert decode_ascii(custom, b"X: 1.00 Y: -2.50") == -2.5
+    assert encode_ascii(-1.5) == b"-1.500\r\n"
+    assert encode_ascii(2.25, decimals=1) == b"2.2\r\n"  # round half to even, as printf
+    scanner = LineScanner(default)
+    assert scanner.feed(b"1.5\r\njunk\r\n2.") == 1.5
+    assert scanner.feed(b"5\r\n") == 2.5
+    assert scanner.frames == 2
+    assert scanner.bad_bytes == len(b"junk\r\n")
+    assert scanner.feed(b"x" * 300) is None
+    assert scanner.bad_bytes == len(b"junk\r\n") + 300 and not scanner.buffer
+
+
+@pytest.mark.parametrize("floor,ceiling", [(0, 255), (0, 65535), (0, 2**32 - 1), (0, 999),
+                                           (1000, 4999), (0, 6), (3, 9)])
+def test_unwrap_reconstructs_a_random_walk_at_any_ceiling(floor: int, ceiling: int) -> None:
+    period = ceiling - floor + 1
+    rng = random.Random(period)
+    step = max(1, (period - 1) // 2 - 1)
+    true = rng.randrange(-10 * period, 10 * period)
+    start = true
+    unwrapper = Unwrapper(period)
+    first = unwrapper.update(floor + (true - floor) % period)
+    for _ in range(2000):
+        true += rng.randint(-step, step)
+        raw = floor + (true - floor) % period
+        assert floor <= raw <= ceiling
+        assert unwrapper.update(raw) - first == true - start
+
+
+def test_wrap_delta_is_the_shortest_difference() -> None:
+    assert wrap_delta(65535, 65536) == -1
+    assert wrap_delta(-65535, 65536) == 1
+    assert wrap_delta(2, 7) == 2 and wrap_delta(4, 7) == -3 and wrap_delta(-4, 7) == 3
+    assert wrap_delta(2**32 - 5, 2**32) == -5
+    with pytest.raises(ValueError):
+        Unwrapper(1)
+
+
+def test_canopen_pdo_codecs_byte_exact() -> None:
+    assert canopen.encode_int(-2, "int32") == b"\xfe\xff\xff\xff"
+    assert canopen.encode_int(0x01020304, "uint32", offset=2) == b"\x00\x00\x04\x03\x02\x01"
+    assert canopen.encode_int(-1000, "int16") == b"\x18\xfc"
+    assert canopen.decode_int(b"\x00\x00\x04\x03\x02\x01", "uint32", 2) == 0x01020304
+    assert canopen.decode_int(b"\xfe\xff\xff\xff\x00", "int32") == -2
+    assert canopen.decode_int(b"\xfe\xff\xff", "int32") is None
+    buf = bytearray(4)
+    canopen.pack_int_into(buf, -1000, "int16", 2)
+    assert buf == b"\x00\x00\x18\xfc"
+    assert canopen.int_range("int16") == (-32768, 32767)
+    assert canopen.int_range("uint32") == (0, 2**32 - 1)
+    with pytest.raises(ValueError):
+        canopen.encode_int(40000, "int16")
+
+
+def test_canopen_nmt_and_heartbeat() -> None:
+    assert canopen.encode_nmt(canopen.NMT_START, 5) == b"\x01\x05"
+    assert canopen.encode_heartbeat(canopen.OPERATIONAL) == b"\x05"
+    assert canopen.decode_heartbeat(b"\x85") == 0x05  # the node-guarding toggle bit is dropped
+    assert canopen.decode_heartbeat(b"\x7f") == 0x7F
+    assert canopen.decode_heartbeat(b"") is None
+
+
+def test_error_frames_as_the_kernel_writes_them() -> None:
+    # linux/can/error.h: CAN_ERR_BUSOFF 0x40; CAN_ERR_CRTL 0x04 with data[1] the status.
+    assert canopen.decode_error_frame(0x40, bytes(8)) == canopen.ERROR_BUS_OFF
+    assert canopen.decode_error_frame(0x04, b"\x00\x10" + bytes(6)) == canopen.ERROR_PASSIVE
+    assert canopen.decode_error_frame(0x04, b"\x00\x20" + bytes(6)) == canopen.ERROR_PASSIVE
+    assert canopen.decode_error_frame(0x04, b"\x00\x08" + bytes(6)) == canopen.ERROR_WARNING
+    assert canopen.decode_error_frame(0x04, b"\x00\x40" + bytes(6)) == canopen.ERROR_ACTIVE
+    assert canopen.decode_error_frame(0x100, bytes(8)) == canopen.ERROR_ACTIVE
+    assert canopen.decode_error_frame(0x08, bytes(8)) == canopen.ERROR_OTHER  # protocol error
+    for state in (canopen.ERROR_BUS_OFF, canopen.ERROR_PASSIVE, canopen.ERROR_WARNING,
+                  canopen.ERROR_ACTIVE):
+        assert canopen.decode_error_frame(*canopen.encode_error_frame(state)) == state
