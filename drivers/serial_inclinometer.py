@@ -78,6 +78,7 @@ class SerialInclinometer(Inclinometer):
         self.low_latency_active = False
         self.sample = Sample()
         self.samples = 0
+        self.write_timeouts = 0
         self.serial: serial.SerialBase | None = None
 
     @classmethod
@@ -127,7 +128,12 @@ class SerialInclinometer(Inclinometer):
             return None
         try:
             if self.request:
-                ser.write(self.request)
+                try:
+                    ser.write(self.request)
+                except serial.SerialTimeoutException:
+                    # A full transmit buffer is back-pressure, not a lost device: the
+                    # sensor timeout decides if the answers stop.
+                    self.write_timeouts += 1
             waiting = ser.in_waiting
             if not waiting:
                 return None
@@ -149,4 +155,5 @@ class SerialInclinometer(Inclinometer):
 
     def counters(self) -> dict[str, int]:
         return {"samples": self.samples, "frames": self.scanner.frames,
-                "bad_bytes": self.bad_bytes, "low_latency": int(self.low_latency_active)}
+                "bad_bytes": self.bad_bytes, "write_timeouts": self.write_timeouts,
+                "low_latency": int(self.low_latency_active)}

@@ -1,0 +1,163 @@
+"""``kind: serial`` inclinometer on a pty pair and on pyserial's ``loop://``."""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+import tty
+from collections.abc import Iterator
+
+import pytest
+from drivertools import make
+
+from drivers.base import DriverError
+from drivers.frames import BinaryFormat, encode_ascii, encode_binary
+from drivers.serial_inclinometer import SerialInclinometer
+from gpcd.clock import VirtualClock
+from gpcd.configreader import ConfigError
+
+BINARY = {"format": "binary", "header": "55 53", "frame_length": 8,
+          "field": {"offset": 2, "type": "int16le", "scale": 0.01}, "checksum": "crc16-modbus"}
+FMT = BinaryFormat(b"\x55\x53", 8, 2, "int16le", 0.01, "crc16-modbus")
+
+
+@pytest.fixture
+def pty() -> Iterator[tuple[int, str]]:
+    """(master fd, slave path) of a raw pty; the slave end is kept open as a sensor's would be."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    yield master, os.ttyname(slave)
+    for fd in (master, slave):
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+
+
+def settle() -> None:
+    """Let the pty carry the bytes to the other end."""
+    time.sleep(0.02)
+
+
+def serial_on(port: str, clock: VirtualClock | None = None, **options: object
+              ) -> SerialInclinometer:
+    driver = make("inclinometer", "serial", {"port": port, **BINARY, **options}, clock=clock)
+    assert isinstance(driver, SerialInclinometer)
+    return driver
+
+
+def test_streaming_frames_newest_wins_stamped_on_arrival(pty: tuple[int, str]) -> None:
+    master, port = pty
+    clock = VirtualClock(5_000)
+    with serial_on(port, clock) as drv:
+        assert drv.poll() is None  # a silent sensor is no sample, and no fault
+        os.write(master, encode_binary(FMT, 1.0) + encode_binary(FMT, -2.5))
+        settle()
+        clock.advance(1000)
+        s = drv.poll()
+        assert s is not None and s.value == pytest.approx(math.radians(-2.5))
+        assert s.stamp_ns == 6_000
+        assert drv.poll() is None
+        assert drv.fault_reason is None and drv.bad_bytes == 0
+        assert drv.counters()["frames"] == 2 and drv.counters()["samples"] == 1
+
+
+def test_garbage_truncation_and_bad_checksums_are_counted_and_skipped(
+        pty: tuple[int, str]) -> None:
+    master, port = pty
+    with serial_on(port) as drv:
+        bad = bytearray(encode_binary(FMT, 30.0))
+        bad[-2] ^= 0x40
+        noise = b"\x13\x55\x00" + encode_binary(FMT, 20.0)[:5] + bytes(bad)
+        os.write(master, noise + encode_binary(FMT, 3.25))
+        settle()
+        s = drv.poll()
+        assert s is not None and s.value == pytest.approx(math.radians(3.25))
+        assert drv.bad_bytes == len(noise)
+        # A frame split across two polls is assembled, not counted as bad.
+        frame = encode_binary(FMT, -4.0)
+        os.write(master, frame[:3])
+        settle()
+        assert drv.poll() is None
+        os.write(master, frame[3:])
+        settle()
+        s = drv.poll()
+        assert s is not None and s.value == pytest.approx(math.radians(-4.0))
+        assert drv.bad_bytes == len(noise)
+
+
+def test_vanished_device_is_a_fault_not_an_exception(pty: tuple[int, str]) -> None:
+    master, port = pty
+    with serial_on(port) as drv:
+        os.write(master, encode_binary(FMT, 1.0))
+        settle()
+        assert drv.poll() is not None
+        os.close(master)  # the USB adapter is unplugged
+        assert drv.poll() is None
+        assert drv.fault_reason is not None and port in drv.fault_reason
+        assert drv.poll() is None
+
+
+def test_request_response_sensor_gets_its_poll_bytes(pty: tuple[int, str]) -> None:
+    master, port = pty
+    with serial_on(port, poll="A5 01") as drv:
+        assert drv.poll() is None
+        settle()
+        assert os.read(master, 16) == b"\xa5\x01"
+        os.write(master, encode_binary(FMT, 0.5))
+        settle()
+        s = drv.poll()
+        assert s is not None and s.value == pytest.approx(math.radians(0.5))
+
+
+def test_mounting_offset_and_sign_on_loop_url() -> None:
+    drv = make("inclinometer", "serial", {"port": "loop://", "format": "ascii",
+                                          "offset_deg": 1.5, "sign": -1})
+    assert isinstance(drv, SerialInclinometer)
+    with drv:
+        assert drv.serial is not None
+        drv.serial.write_timeout = None  # the test's own writes into the loop may wait
+        drv.serial.write(b"garbage\n" + encode_ascii(4.0))
+        s = drv.poll()
+        assert s is not None and s.value == pytest.approx(-math.radians(4.0 - 1.5))
+        assert drv.bad_bytes == len(b"garbage\n")
+
+
+def test_ascii_pattern_picks_its_group() -> None:
+    drv = make("inclinometer", "serial", {"port": "loop://", "format": "ascii",
+                                          "pattern": r"P=([-\d.]+)"})
+    assert isinstance(drv, SerialInclinometer)
+    with drv:
+        assert drv.serial is not None
+        drv.serial.write_timeout = None  # the test's own writes into the loop may wait
+        drv.serial.write(b"T=25.0 P=-7.125\r\n")
+        s = drv.poll()
+        assert s is not None and s.value == pytest.approx(math.radians(-7.125))
+
+
+def test_open_failures_name_the_device(pty: tuple[int, str]) -> None:
+    missing = make("inclinometer", "serial", {"port": "/dev/ttyNOPE9"})
+    with pytest.raises(DriverError, match="/dev/ttyNOPE9"):
+        missing.open()
+    _, port = pty
+    with serial_on(port):
+        second = make("inclinometer", "serial", {"port": port, **BINARY})
+        with pytest.raises(DriverError, match=port):
+            second.open()  # exclusive: another process already has the port
+
+
+@pytest.mark.parametrize("options,key", [
+    ({"bogus": 1}, "drivers.inclinometer.bogus"),
+    ({"header": "zz"}, "drivers.inclinometer.header"),
+    ({"field": {"offset": 6}}, "drivers.inclinometer.field.offset"),
+    ({"field": {"type": "int64le"}}, "drivers.inclinometer.field.type"),
+    ({"checksum": "md5"}, "drivers.inclinometer.checksum"),
+    ({"format": "ascii", "pattern": "(("}, "drivers.inclinometer.pattern"),
+    ({"sign": 2}, "drivers.inclinometer.sign"),
+    ({"baudrate": 0}, "drivers.inclinometer.baudrate"),
+])
+def test_bad_options_are_refused_by_dotted_key(options: dict[str, object], key: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        make("inclinometer", "serial", {**BINARY, **options})
+    assert info.value.key == key
