@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from gpcd.config import Config
-from gpcd.gpc import Gain, compute_gain
+from gpcd.configreader import ConfigError
+from gpcd.gpc import Gain, UnstableGainError, compute_gain
 from gpcd.lqr import compute_lqr_gain
 
 
@@ -11,9 +12,15 @@ def gain_for(config: Config) -> Gain:
     """The gain of ``config``'s controller on the nominal plant (never the sim's perturbed one).
 
     ``gpc``: eq (13) at the configured horizon; ``lqr``: the infinite-horizon baseline
-    (:mod:`gpcd.lqr`), whose :attr:`Gain.horizon` is 0.
+    (:mod:`gpcd.lqr`), whose :attr:`Gain.horizon` is 0. A gain whose closed loop is not stable is
+    refused as a :class:`ConfigError` naming the config file.
     """
     c = config.controller
-    if c.kind == "lqr":
-        return compute_lqr_gain(config.plant, c.period_s, c.lambda_, c.terminal_weight)
-    return compute_gain(config.plant, c.period_s, c.horizon, c.lambda_, c.terminal_weight)
+    try:
+        if c.kind == "lqr":
+            return compute_lqr_gain(config.plant, c.period_s, c.lambda_, c.terminal_weight)
+        return compute_gain(config.plant, c.period_s, c.horizon, c.lambda_, c.terminal_weight)
+    except UnstableGainError as exc:
+        # The config chose the gain: name its file and key, as for any other bad value.
+        key = "controller.horizon" if c.kind == "gpc" else "controller"
+        raise ConfigError(config.source, key, str(exc)) from None
