@@ -1,0 +1,110 @@
+"""``kind: iio-dac`` motor on a temporary folder laid out like /sys/bus/iio/devices/iio:device0."""
+
+from __future__ import annotations
+
+import errno
+import os
+from pathlib import Path
+
+import pytest
+from drivertools import make
+
+from drivers.base import DriverError
+from drivers.iio_dac import IioDac, millivolts_for_raw, raw_for_millivolts
+from gpcd.config import Config, MotorConfig
+from gpcd.configreader import ConfigError
+
+
+def iio_dir(tmp_path: Path, files: dict[str, str]) -> Path:
+    d = tmp_path / "iio:device0"
+    d.mkdir()
+    (d / "out_voltage1_raw").write_text("0\n")
+    for name, text in files.items():
+        (d / name).write_text(text + "\n")
+    return d / "out_voltage1_raw"
+
+
+def dac(path: Path, /, *, torque_per_volt: float = 0.25, sign: int = 1,
+        **options: object) -> IioDac:
+    config = Config(motor=MotorConfig(torque_per_volt=torque_per_volt, sign=sign))
+    drv = make("motor", "iio-dac", {"path": str(path), **options}, config=config)
+    assert isinstance(drv, IioDac)
+    return drv
+
+
+def raw_of(path: Path) -> int:
+    return int(path.read_text().split()[0])
+
+
+def test_iio_convention_round_trips() -> None:
+    assert millivolts_for_raw(1000, 2.5, -500) == 1250.0
+    assert raw_for_millivolts(1250.0, 2.5, -500, 0, 4095) == 1000
+    assert raw_for_millivolts(1e9, 2.5, 0, 0, 4095) == 4095
+    assert raw_for_millivolts(-1e9, 2.5, 0, 0, 4095) == 0
+
+
+def test_bipolar_dac_with_offset(tmp_path: Path) -> None:
+    # ±10 V over 12 bits: mV = (raw − 2048) × 4.8828125
+    path = iio_dir(tmp_path, {"out_voltage1_scale": "4.8828125", "out_voltage1_offset": "-2048"})
+    with dac(path, raw_range=[0, 4095]) as drv:
+        drv.zero()
+        assert raw_of(path) == 2048
+        drv.write(0.5)  # 0.5 N m at 0.25 N m/V = 2 V = 409.6 LSB above zero
+        assert raw_of(path) == 2048 + 410
+        drv.write(-0.5)
+        assert raw_of(path) == 2048 - 410
+        drv.write(100.0)  # clamped to the DAC's range, never wrapped
+        assert raw_of(path) == 4095
+        drv.write(float("nan"))
+        assert raw_of(path) == 2048
+        assert drv.counters()["writes"] == 5
+
+
+def test_shared_scale_sign_and_unipolar_zero(tmp_path: Path) -> None:
+    # A unipolar 0–2.5 V DAC behind an amplifier: drive volts = 8 × (DAC volts − 1.25).
+    path = iio_dir(tmp_path, {"out_voltage_scale": "0.6103515625"})  # 2500 mV / 4096
+    with dac(path, sign=-1, zero_raw=2048, amplifier_gain=8.0) as drv:
+        drv.zero()
+        assert raw_of(path) == 2048
+        drv.write(0.25)  # 1 V at the drive → −1 V with sign −1 → −125 mV at the DAC
+        assert raw_of(path) == 2048 - round(125 / 0.6103515625)
+
+
+def test_configured_scale_and_missing_scale(tmp_path: Path) -> None:
+    path = iio_dir(tmp_path, {})
+    with pytest.raises(DriverError, match="scale"):
+        dac(path).open()
+    with dac(path, scale=2.5, offset=-2000, raw_range=[0, 4000]) as drv:
+        drv.zero()
+        assert raw_of(path) == 2000
+
+
+def test_lost_device_is_a_fault(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    path = iio_dir(tmp_path, {"out_voltage1_scale": "1"})
+    with dac(path) as drv:
+        drv.write(0.1)
+
+        def gone(fd: int, data: bytes, offset: int) -> int:
+            raise OSError(errno.ENODEV, os.strerror(errno.ENODEV))
+
+        monkeypatch.setattr(os, "pwrite", gone)
+        drv.write(0.1)  # never raises in the loop
+        assert drv.fault_reason is not None and str(path) in drv.fault_reason
+
+
+def test_open_failures_and_option_errors(tmp_path: Path) -> None:
+    path = iio_dir(tmp_path, {"out_voltage1_scale": "1"})
+    os.chmod(path, 0o444)
+    if os.geteuid() != 0:  # root writes anyway
+        with pytest.raises(DriverError, match="out_voltage1_raw"):
+            dac(path).open()
+    with pytest.raises(DriverError, match="nowhere"):
+        dac(tmp_path / "nowhere" / "out_voltage0_raw", scale=1.0).open()
+    for options, key in [({"path": str(tmp_path / "in_voltage0_raw")}, "path"),
+                         ({"raw_range": [10, 5]}, "raw_range"),
+                         ({"zero_raw": 5000}, "zero_raw"),
+                         ({"scale": -1}, "scale"),
+                         ({"gain": 2}, "gain")]:
+        with pytest.raises(ConfigError) as info:
+            dac(path, **options)
+        assert info.value.key == f"drivers.motor.{key}"
