@@ -84,15 +84,11 @@ def build(spec: DriverSpec, role: str, ctx: DriverContext) -> Driver:
     return driver
 
 
-def build_all(ctx: DriverContext, *, motor_kind: str | None = None) -> Drivers:
-    """The three drivers of ``ctx.config``; ``motor_kind`` overrides the motor
-    (``none``: a dry run)."""
-    from gpcd.config import DriverSpec
-
+def build_all(ctx: DriverContext) -> Drivers:
+    """The three drivers of ``ctx.config``."""
     cfg = ctx.config.drivers
-    motor_spec = cfg.motor if motor_kind is None else DriverSpec(motor_kind, key=cfg.motor.key)
     return Drivers(
         inclinometer=build(cfg.inclinometer, "inclinometer", ctx),  # type: ignore[arg-type]
         encoder=build(cfg.encoder, "encoder", ctx),  # type: ignore[arg-type]
-        motor=build(motor_spec, "motor", ctx),  # type: ignore[arg-type]
+        motor=build(cfg.motor, "motor", ctx),  # type: ignore[arg-type]
     )

@@ -31,3 +31,10 @@ def configure(stream: TextIO | None = None, *, json_lines: bool | None = None) -
 
 def get() -> structlog.typing.FilteringBoundLogger:
     return structlog.get_logger("gpcd")  # type: ignore[no-any-return]
+
+
+def silent() -> structlog.typing.FilteringBoundLogger:
+    """A logger that prints nothing: for the daemon's service inside ``gpcd bench``."""
+    return structlog.wrap_logger(  # type: ignore[no-any-return]
+        structlog.ReturnLogger(), processors=[],
+        wrapper_class=structlog.make_filtering_bound_logger(logging.CRITICAL))

@@ -1,0 +1,170 @@
+"""``gpcd bench``: the project's cyclictest — can this computer hold the control rate?
+
+A bare loop (the same :class:`gpcd.loop.Loop`, an empty cycle) and the full control loop (the
+daemon's :class:`gpcd.daemon.ControlService` on sim drivers, with its telemetry file and control
+socket) run in alternating blocks, so both see the same machine noise; then the controller step
+alone is timed. Real-time settings are applied as the daemon applies them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drivers.base import DriverContext, Sample
+from drivers.registry import build_all
+from gpcd import logs, rt
+from gpcd.config import Config
+from gpcd.control import ControlServer
+from gpcd.cycle import make_step
+from gpcd.daemon import RING_SECONDS, ControlService
+from gpcd.design import gain_for
+from gpcd.loop import Loop, LoopStats, percentiles, sleep_then_spin
+from gpcd.safety import RUNNING, Supervisor
+from gpcd.sdnotify import Notifier
+from gpcd.telemetry import CsvWriter, TelemetryRing
+
+BLOCK_S = 0.25
+"""Length of one bare or full block [s]."""
+
+
+def bench_config(config: Config, period_s: float) -> Config:
+    """``config`` on sim drivers at ``period_s``, upright, its horizon stretched to keep N·T."""
+    c = config.controller
+    horizon = max(c.horizon, math.ceil(c.horizon * c.period_s / period_s - 1e-9))
+    return dataclasses.replace(
+        config,
+        controller=dataclasses.replace(c, period_s=period_s, horizon=horizon),
+        drivers=type(config.drivers)(),
+        sim=dataclasses.replace(config.sim, initial_tilt_deg=0.0),
+        safety=dataclasses.replace(config.safety, arming="auto"),
+    )
+
+
+class _Bare:
+    """An empty cycle: what the loop alone costs."""
+
+    def __init__(self, clock: Any, end_ns: int) -> None:
+        self.clock = clock
+        self.end_ns = end_ns
+
+    def cycle(self, index: int, deadline_ns: int, wake_ns: int) -> None:
+        pass
+
+    def slack(self, next_deadline_ns: int) -> bool:
+        return bool(self.clock() < self.end_ns)
+
+
+class _Block:
+    """A full service that ends at ``end_ns``."""
+
+    def __init__(self, service: ControlService, end_ns: int) -> None:
+        self.service = service
+        self.end_ns = end_ns
+
+    def cycle(self, index: int, deadline_ns: int, wake_ns: int) -> None:
+        self.service.cycle(index, deadline_ns, wake_ns)
+
+    def slack(self, next_deadline_ns: int) -> bool:
+        return self.service.slack(next_deadline_ns) and self.service.clock() < self.end_ns
+
+
+def _full_service(config: Config, workdir: Path, clock: Any) -> tuple[ControlService, Any]:
+    drivers = build_all(DriverContext(config, clock))
+    ring = TelemetryRing(max(64, round(RING_SECONDS / config.controller.period_s)), True)
+    writer = CsvWriter(workdir / "telemetry.csv", ring, max_bytes=50_000_000, keep=1)
+    stats = LoopStats(round(config.controller.period_s * 1e9))
+    service = ControlService(config, drivers, Supervisor(armed=True), clock, writer=writer,
+                             ring=ring, server=None, notifier=Notifier.from_environ({}),
+                             state_dir=None, stats=stats, log=logs.silent())
+    server = ControlServer(workdir / "control.sock", service.handle)
+    service.server = server
+    return service, (writer, server)
+
+
+def _summary(lat_us: np.ndarray, late_threshold_us: float) -> dict[str, Any]:
+    return {"cycles": int(lat_us.size), "wake_latency_us": percentiles(lat_us),
+            "late_share": float(np.mean(lat_us > late_threshold_us)) if lat_us.size else None}
+
+
+def time_step(config: Config, calls: int = 20_000) -> dict[str, float | None]:
+    """The controller step alone [µs per call]: p50 and p99 over batches of 100 calls."""
+    supervisor = Supervisor(armed=True)
+    step = make_step(config, gain_for(config), supervisor)
+    step.reset(0)
+    supervisor.state = RUNNING
+    body, wheel = Sample(), Sample()
+    period_ns = round(config.controller.period_s * 1e9)
+    batch = 100
+    per_call = np.empty(calls // batch)
+    clock = time.perf_counter_ns
+    now = 0
+    for b in range(per_call.size):
+        t0 = clock()
+        for _ in range(batch):
+            now += period_ns
+            body.stamp_ns = wheel.stamp_ns = now
+            body.value = 1e-3 * math.sin(now * 1e-9)
+            wheel.value += 1e-3
+            step.step(body, wheel, now)
+        per_call[b] = (clock() - t0) / batch / 1000.0
+    return {"p50": round(float(np.median(per_call)), 2),
+            "p99": round(float(np.percentile(per_call, 99)), 2)}
+
+
+def run(config: Config, period_s: float, duration_s: float) -> dict[str, Any]:
+    """Alternate bare and full blocks for ``duration_s`` in all; returns the JSON report."""
+    cfg = bench_config(config, period_s)
+    period_ns = round(period_s * 1e9)
+    clock = time.monotonic_ns
+    wait = sleep_then_spin(clock)
+    bare_lat: list[np.ndarray] = []
+    full_lat: list[np.ndarray] = []
+    full_work: list[np.ndarray] = []
+    overruns = 0
+    report = rt.apply(config.runtime.realtime)
+    try:
+        with tempfile.TemporaryDirectory(prefix="gpcd-bench-") as tmp:
+            blocks = max(2, round(duration_s / BLOCK_S))
+            for b in range(blocks):
+                stats = LoopStats(period_ns, capacity=round(2 * BLOCK_S / period_s) + 16)
+                loop = Loop(period_ns, clock, wait, stats)
+                if b % 2 == 0:
+                    loop.run(_Bare(clock, clock() + round(BLOCK_S * 1e9)))
+                    bare_lat.append(stats.latencies_us())
+                    continue
+                service, (writer, server) = _full_service(cfg, Path(tmp), clock)
+                service.stats = stats
+                loop.on_overrun = service.on_overrun
+                end = clock() + round(BLOCK_S * 1e9)
+                try:
+                    loop.run(_Block(service, end))
+                finally:
+                    writer.close()
+                    server.close()
+                full_lat.append(stats.latencies_us())
+                full_work.append(stats.work_us())
+                overruns += stats.overruns
+    finally:
+        rt.release(report)
+    late_us = period_s * 1e6 / 10
+    bare = np.concatenate(bare_lat)
+    full = np.concatenate(full_lat)
+    return {
+        "period_s": period_s,
+        "horizon": cfg.controller.horizon,
+        "duration_s": duration_s,
+        "late_threshold_us": late_us,
+        "bare": _summary(bare, late_us),
+        "daemon": {**_summary(full, late_us), "work_us": percentiles(np.concatenate(full_work)),
+                   "overruns": overruns},
+        "step_us": time_step(cfg),
+        "realtime": {"applied": list(report.applied), "warnings": list(report.warnings)},
+    }
+

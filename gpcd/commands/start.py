@@ -1,0 +1,72 @@
+"""``gpcd start [--duration S] [--detach] [--dry-run]``: run the control daemon."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from gpcd import daemon, logs
+from gpcd.cli import RuntimeFailure, add_common, config_of, positive_float
+from gpcd.config import Config
+from gpcd.pidfile import AlreadyRunning
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("start", help="run the control daemon (foreground unless --detach)")
+    add_common(p, json_flag=False)
+    p.add_argument("--duration", type=positive_float, metavar="S",
+                   help="stop safely after S seconds")
+    p.add_argument("--detach", action="store_true",
+                   help="run in the background; return once the loop runs")
+    p.add_argument("--dry-run", action="store_true",
+                   help="drive no motor (motor kind forced to none)")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    config = config_of(args)
+    options = daemon.Options(duration_s=args.duration, dry_run=args.dry_run)
+    if args.detach:
+        return _detach(config, options)
+    logs.configure()
+    try:
+        return daemon.run(config, options)
+    except AlreadyRunning as exc:
+        raise RuntimeFailure(str(exc)) from None
+
+
+def _detach(config: Config, options: daemon.Options) -> int:
+    """Double-fork; the parent returns once the child's loop runs, or with its error."""
+    read_fd, write_fd = os.pipe()
+    if os.fork() > 0:
+        os.close(write_fd)
+        with os.fdopen(read_fd, "rb") as pipe:
+            message = pipe.read().decode(errors="replace").strip()
+        if message.startswith("ready "):
+            print(f"gpcd started (pid {message.split()[1]})")
+            return 0
+        raise RuntimeFailure(message or "the daemon exited before its loop ran")
+    os.close(read_fd)
+    os.setsid()
+    if os.fork() > 0:
+        os._exit(0)
+    devnull = os.open(os.devnull, os.O_RDWR)
+    for fd in (0, 1, 2):
+        os.dup2(devnull, fd)
+    logs.configure(sys.stdout, json_lines=True)
+
+    def ready() -> None:
+        os.write(write_fd, f"ready {os.getpid()}\n".encode())
+        os.close(write_fd)
+
+    status = 1
+    try:
+        status = daemon.run(config, options, on_ready=ready)
+    except Exception as exc:  # reported through the pipe: the parent prints one line
+        try:
+            os.write(write_fd, f"{exc}\n".encode())
+        except OSError:
+            pass
+    finally:
+        os._exit(status)

@@ -1,0 +1,302 @@
+"""The control daemon: the loop of :mod:`gpcd.loop` running the controller step on drivers.
+
+Per cycle (:meth:`ControlService.cycle`): poll → step → motor write → telemetry record, nothing
+else. In the slack after it (:meth:`ControlService.slack`), in bounded slices: systemd
+notifications, state-change events and the fault latch on disk, telemetry rows to the CSV, one
+control-socket request, the end of ``--duration``. Every exit path writes zero torque.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+import structlog
+
+from drivers.base import DriverContext
+from drivers.registry import Drivers, build_all
+from gpcd import faultlatch, logs, paths, rt
+from gpcd.config import Config, DriverSpec
+from gpcd.control import ControlServer
+from gpcd.cycle import Cycle, make_step
+from gpcd.design import gain_for
+from gpcd.loop import SPIN_NS, Loop, LoopStats, percentiles, sleep_then_spin
+from gpcd.pidfile import PidFile
+from gpcd.safety import FAULT, STATE_NAMES, STOPPING, Supervisor
+from gpcd.sdnotify import Notifier
+from gpcd.telemetry import CsvWriter, TelemetryRing
+
+EXIT_OK, EXIT_FAULT = 0, 3
+SLACK_MARGIN_NS = 100_000
+"""Slack work stops this long before the spin begins [ns]."""
+TELEMETRY_SLICE_ROWS = 16
+STATUS_WINDOW = 4096
+"""Cycles over which status reports latency percentiles."""
+RING_SECONDS = 10.0
+
+
+@dataclass
+class Options:
+    duration_s: float | None = None
+    dry_run: bool = False
+
+
+class ControlService:
+    """Everything the loop runs; see the module docstring for what runs where."""
+
+    def __init__(self, config: Config, drivers: Drivers, supervisor: Supervisor,
+                 clock: Any, *, writer: CsvWriter | None, ring: TelemetryRing,
+                 server: ControlServer | None, notifier: Notifier, state_dir: Path | None,
+                 stats: LoopStats, end_ns: int | None = None,
+                 log: structlog.typing.FilteringBoundLogger | None = None) -> None:
+        self.config = config
+        self.drivers = drivers
+        self.supervisor = supervisor
+        self.clock = clock
+        self.ring = ring
+        self.writer = writer
+        self.server = server
+        self.notifier = notifier
+        self.state_dir = state_dir
+        self.stats = stats
+        self.end_ns = end_ns
+        self.step = make_step(config, gain_for(config), supervisor)
+        self.cycle_work = Cycle(drivers, self.step, config.motor.torque_per_volt, ring)
+        self.period_ns = round(config.controller.period_s * 1e9)
+        self.first_deadline_ns: int | None = None
+        self.stop_requested: str | None = None
+        """Why the daemon is stopping; set by a signal handler, so only a plain assignment."""
+        self.stop_announced = False
+        self.stopped = False
+        self.last_state = supervisor.state
+        self.ready = False
+        self.started_ns = clock()
+        self.last_flush_ns = self.started_ns
+        self.log = log if log is not None else logs.get()
+        self.step.reset(self.started_ns)
+
+    # -- the cycle: no allocation of containers, no I/O but the drivers', no logging ----------
+    def cycle(self, index: int, deadline_ns: int, wake_ns: int) -> None:
+        if self.first_deadline_ns is None:
+            self.first_deadline_ns = deadline_ns
+        if self.stop_requested is not None:
+            self.supervisor.stop()
+        work = self.cycle_work
+        work.control(wake_ns)
+        work.record(index, (deadline_ns - self.first_deadline_ns) * 1e-9,
+                    (wake_ns - deadline_ns) * 1e-3, (self.clock() - wake_ns) * 1e-3)
+        if self.supervisor.state == STOPPING or (
+                self.stop_requested is not None and self.supervisor.state == FAULT):
+            self.stopped = True
+
+    def on_overrun(self, in_row: int) -> None:
+        if in_row > self.config.safety.max_overruns:
+            self.supervisor.latch(f"{in_row} overruns in a row")
+
+    # -- the slack: bounded slices, each checked against the time left -------------------------
+    def slack(self, next_deadline_ns: int) -> bool:
+        clock = self.clock
+        budget_end = next_deadline_ns - SPIN_NS - SLACK_MARGIN_NS
+        now = clock()
+        if not self.ready:
+            self.ready = True
+            self.notifier.ready()
+            self.log.info("running", state=self.supervisor.state_name,
+                          period_s=self.config.controller.period_s)
+        self.notifier.tick(now)
+        if self.supervisor.state != self.last_state:
+            self._state_changed()
+        if self.end_ns is not None and now >= self.end_ns and self.stop_requested is None:
+            self.stop_requested = "duration reached"
+        if self.stop_requested is not None and not self.stop_announced:
+            self.stop_announced = True
+            self.notifier.stopping()
+            self.log.info("stopping", reason=self.stop_requested)
+        if self.stopped:
+            return False
+        if self.writer is not None:
+            while clock() < budget_end and self.writer.drain(TELEMETRY_SLICE_ROWS):
+                pass
+            if now - self.last_flush_ns > 1_000_000_000 and clock() < budget_end:
+                self.writer.flush()
+                self.last_flush_ns = now
+        if self.server is not None and clock() < budget_end:
+            self.server.serve_once(now)
+        return True
+
+    def _state_changed(self) -> None:
+        sup = self.supervisor
+        old, self.last_state = self.last_state, sup.state
+        if sup.state == FAULT:
+            self.log.error("fault", reason=sup.fault_reason, previous=STATE_NAMES[old])
+            if self.state_dir is not None and sup.fault_reason is not None:
+                try:
+                    faultlatch.persist(self.state_dir, sup.fault_reason)
+                except OSError as exc:
+                    self.log.error("fault latch not persisted", error=str(exc))
+        else:
+            self.log.info("state", state=sup.state_name, previous=STATE_NAMES[old])
+
+    def request_stop(self, why: str) -> None:
+        """Stop after the next cycle, which runs at zero torque in state "stopping"."""
+        if self.stop_requested is None:
+            self.stop_requested = why
+
+    # -- control-socket requests ---------------------------------------------------------------
+    def handle(self, request: dict[str, Any]) -> dict[str, Any]:
+        cmd = request["cmd"]
+        sup = self.supervisor
+        if cmd == "status":
+            return {"ok": True, **self.status()}
+        if cmd == "stop":
+            self.request_stop("gpcd stop")
+            return {"ok": True, "pid": os.getpid()}
+        if cmd == "arm":
+            if sup.state == FAULT:
+                return {"ok": False, "error": f"in fault ({sup.fault_reason}): gpcd reset first"}
+            if not sup.arm():
+                return {"ok": False, "error": f"cannot arm: already {sup.state_name}"}
+            return {"ok": True, "state": sup.state_name}
+        if cmd == "reset":
+            if not sup.reset():
+                return {"ok": False, "error": f"nothing to reset: state is {sup.state_name}"}
+            if self.state_dir is not None:
+                faultlatch.clear(self.state_dir)
+            self.step.reset(self.clock())
+            return {"ok": True, "state": sup.state_name}
+        return {"ok": False, "error": f"unknown command {cmd!r}"}
+
+    def status(self) -> dict[str, Any]:
+        st = self.stats
+        first = st.cycles - STATUS_WINDOW
+        theta1 = self.step.theta1
+        return {
+            "state": self.supervisor.state_name,
+            "fault_reason": self.supervisor.fault_reason,
+            "cycles": st.cycles,
+            "overruns": st.overruns,
+            "skipped_deadlines": st.skipped_deadlines,
+            "late_cycles": st.late,
+            "wake_latency_us": percentiles(st.latencies_us(first)),
+            "work_us": percentiles(st.work_us(first)),
+            "theta1_deg": math.degrees(theta1) if math.isfinite(theta1) else None,
+            "torque_nm": self.cycle_work.u_nm,
+            "uptime_s": round((self.clock() - self.started_ns) * 1e-9, 3),
+            "period_s": self.config.controller.period_s,
+            "pid": os.getpid(),
+            "config": self.config.source,
+            "telemetry": None if self.writer is None else {
+                "path": str(self.writer.path), "rows": self.writer.next_row,
+                "lost": self.writer.lost},
+            "drivers": {role: {"kind": self.config.drivers.spec(role).kind,
+                               **d.counters(), "bad_bytes": d.bad_bytes}
+                        for role, d in zip(("inclinometer", "encoder", "motor"),
+                                           self.drivers.all())},
+        }
+
+
+def _zero_all(drivers: Drivers) -> None:
+    """Zero the motor, whatever else has failed."""
+    try:
+        drivers.motor.zero()
+    except Exception as exc:  # the process is ending: report, never skip the rest
+        logs.get().error("motor zero failed", error=str(exc))
+
+
+def run(config: Config, options: Options, on_ready: Any = None) -> int:
+    """Run the daemon in this process until stopped; returns the exit status (0, or 3 on fault).
+
+    Raises ConfigError / UnstableGainError (bad input, before anything is opened),
+    AlreadyRunning and DriverError (runtime failures).
+    """
+    clock = time.monotonic_ns
+    if options.dry_run:
+        config = dataclasses.replace(config, drivers=dataclasses.replace(
+            config.drivers, motor=DriverSpec("none", key=config.drivers.motor.key)))
+    runtime = paths.runtime_dir(config.runtime)
+    state = paths.state_dir(config.runtime)
+    gain_for(config)  # an unstable gain is refused before any device is touched
+    drivers = build_all(DriverContext(config, clock))
+    pidfile = PidFile(runtime / paths.PID_FILE)
+    pidfile.acquire()
+    log = logs.get()
+    opened = []
+    server: ControlServer | None = None
+    writer: CsvWriter | None = None
+    report: rt.RealtimeReport | None = None
+    notifier = Notifier.from_environ()
+    try:
+        for d in drivers.all():
+            d.open()
+            opened.append(d)
+        drivers.motor.zero()
+        latched = faultlatch.load(state)
+        armed = config.safety.arming == "auto"
+        supervisor = Supervisor(armed=armed, fault_reason=None if latched is None
+                                else f"latched from an earlier run: {latched}")
+        period_ns = round(config.controller.period_s * 1e9)
+        ring = TelemetryRing(max(64, round(RING_SECONDS / config.controller.period_s)),
+                             with_truth=getattr(drivers.inclinometer, "truth", None) is not None)
+        tpath = paths.telemetry_path(config.runtime.telemetry.path)
+        if tpath is not None:
+            writer = CsvWriter(tpath, ring, max_bytes=config.runtime.telemetry.max_bytes,
+                               keep=config.runtime.telemetry.keep)
+        stats = LoopStats(period_ns)
+        end_ns = None if options.duration_s is None else clock() + round(options.duration_s * 1e9)
+        service = ControlService(config, drivers, supervisor, clock, writer=writer, ring=ring,
+                                 server=None, notifier=notifier, state_dir=state, stats=stats,
+                                 end_ns=end_ns)
+        server = ControlServer(runtime / paths.SOCKET_FILE, service.handle)
+        service.server = server
+        previous = {sig: signal.signal(sig, _stopper(service)) for sig in
+                    (signal.SIGTERM, signal.SIGINT)}
+        log.info("starting", config=config.source, pid=os.getpid(), runtime_dir=str(runtime),
+                 state=supervisor.state_name, fault=supervisor.fault_reason,
+                 dry_run=options.dry_run, telemetry=str(tpath) if tpath else None)
+        report = rt.apply(config.runtime.realtime)
+        for warning in report.warnings:
+            log.warning("realtime", detail=warning)
+        if on_ready is not None:
+            on_ready()
+        loop = Loop(period_ns, clock, sleep_then_spin(clock), stats, service.on_overrun)
+        try:
+            loop.run(service)
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        status = EXIT_FAULT if supervisor.state == FAULT else EXIT_OK
+        log.info("stopped", cycles=stats.cycles, overruns=stats.overruns,
+                 state=supervisor.state_name, exit_status=status)
+        return status
+    finally:
+        _zero_all(drivers)
+        if report is not None:
+            rt.release(report)
+        notifier.stopping()
+        for d in reversed(opened):
+            try:
+                d.close()
+            except Exception as exc:
+                log.error("driver close failed", driver=d.role, error=str(exc))
+        if writer is not None:
+            writer.close()
+        if server is not None:
+            server.close()
+        notifier.close()
+        pidfile.release()
+
+
+def _stopper(service: ControlService) -> Any:
+    names = {signal.SIGTERM: "SIGTERM", signal.SIGINT: "SIGINT"}
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        service.request_stop(names.get(signum, "signal"))
+    return handler
+

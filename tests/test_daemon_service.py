@@ -1,0 +1,241 @@
+"""The daemon's cycle and slack on a virtual clock: arming, every fault at zero torque within one
+cycle, the fault latch on disk, stop as a last zero-torque cycle, control requests, allocation."""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from drivers.base import DriverContext, Sample
+from drivers.registry import Drivers, build_all
+from gpcd import faultlatch
+from gpcd.clock import VirtualClock
+from gpcd.config import Config, from_mapping
+from gpcd.daemon import ControlService
+from gpcd.loop import Loop, LoopStats
+from gpcd.safety import Supervisor
+from gpcd.sdnotify import Notifier
+from gpcd.telemetry import CsvWriter, TelemetryRing
+
+PERIOD_NS = 10_000_000
+
+
+def make_config(**sections: Any) -> Config:
+    data: dict[str, Any] = {"sim": {"initial_tilt_deg": 3.0}}
+    data.update(sections)
+    return from_mapping(data, "<test>")
+
+
+class Harness:
+    """A ControlService on sim drivers and a virtual clock, stepped one cycle at a time."""
+
+    def __init__(self, tmp: Path, config: Config | None = None, *, armed: bool = True,
+                 latched: str | None = None) -> None:
+        self.config = config or make_config()
+        self.clock = VirtualClock(1_000_000_000)
+        self.drivers = build_all(DriverContext(self.config, self.clock))
+        self.ring = TelemetryRing(4096, with_truth=True)
+        self.writer = CsvWriter(tmp / "telemetry.csv", self.ring)
+        self.stats = LoopStats(PERIOD_NS)
+        self.supervisor = Supervisor(armed=armed, fault_reason=latched)
+        self.state_dir = tmp / "state"
+        self.service = ControlService(
+            self.config, self.drivers, self.supervisor, self.clock, writer=self.writer,
+            ring=self.ring, server=None, notifier=Notifier.from_environ({}),
+            state_dir=self.state_dir, stats=self.stats)
+        self.index = 0
+        self.deadline = self.clock() + PERIOD_NS
+        self.running = True
+
+    def cycles(self, n: int) -> None:
+        for _ in range(n):
+            if not self.running:
+                return
+            self.clock.sleep_until(self.deadline)
+            self.service.cycle(self.index, self.deadline, self.clock())
+            self.index += 1
+            self.deadline += PERIOD_NS
+            self.running = self.service.slack(self.deadline)
+
+    @property
+    def torque(self) -> float:
+        return self.drivers.motor.rig.plant.torque_nm  # type: ignore[attr-defined]
+
+    def rows(self) -> list[list[str]]:
+        self.writer.close()
+        lines = (self.writer.path).read_text().splitlines()
+        return [line.split(",") for line in lines[1:]]
+
+
+def test_auto_armed_sim_engages_and_balances(tmp_path: Path) -> None:
+    h = Harness(tmp_path)
+    h.cycles(300)
+    assert h.supervisor.state_name == "running"
+    assert abs(math.degrees(h.drivers.inclinometer.truth.theta1)) < 0.05  # type: ignore[attr-defined]
+
+
+def test_manual_arming_waits_for_arm_then_engages(tmp_path: Path) -> None:
+    h = Harness(tmp_path, make_config(safety={"arming": "manual"}, sim={"initial_tilt_deg": 1}),
+                armed=False)
+    h.cycles(5)
+    assert h.supervisor.state_name == "disarmed" and h.torque == 0.0
+    assert h.service.handle({"cmd": "arm"}) == {"ok": True, "state": "idle"}
+    h.cycles(1)
+    assert h.supervisor.state_name == "running" and h.torque != 0.0
+
+
+def test_idle_does_not_engage_outside_the_window(tmp_path: Path) -> None:
+    cfg = make_config(safety={"arming": "manual", "engage_tilt_deg": 2},
+                      sim={"initial_tilt_deg": 5})
+    h = Harness(tmp_path, cfg, armed=True)
+    h.cycles(3)
+    assert h.supervisor.state_name == "idle" and h.torque == 0.0
+
+
+class Faulty:
+    """Wraps a sensor: goes silent, reports NaN, or loses its device, on demand."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.mode = "ok"
+        self.sample = Sample()
+        self.bad_bytes = 0
+
+    @property
+    def fault_reason(self) -> str | None:
+        return "device vanished" if self.mode == "vanish" else None
+
+    @property
+    def truth(self) -> Any:
+        return self.inner.truth
+
+    def poll(self) -> Sample | None:
+        s = self.inner.poll()
+        if self.mode in ("silent", "vanish"):
+            return None
+        if self.mode == "nan" and s is not None:
+            self.sample.value, self.sample.stamp_ns = math.nan, s.stamp_ns
+            return self.sample
+        return s
+
+    def counters(self) -> dict[str, int]:
+        return {}
+
+
+@pytest.mark.parametrize("mode,reason", [
+    ("silent", "inclinometer silent"),
+    ("nan", "non-finite"),
+    ("vanish", "device vanished"),
+])
+def test_sensor_faults_zero_the_torque_within_one_cycle(tmp_path: Path, mode: str,
+                                                         reason: str) -> None:
+    h = Harness(tmp_path)
+    faulty = Faulty(h.drivers.inclinometer)
+    h.drivers = Drivers(faulty, h.drivers.encoder, h.drivers.motor)  # type: ignore[arg-type]
+    h.service.cycle_work.inclinometer = faulty  # type: ignore[assignment]
+    h.cycles(50)
+    assert h.supervisor.state_name == "running" and h.torque != 0.0
+    faulty.mode = mode
+    timeout_cycles = 1 if mode != "silent" else 5 + 1  # 50 ms timeout at 10 ms
+    h.cycles(timeout_cycles)
+    assert h.supervisor.state_name == "fault"
+    assert reason in (h.supervisor.fault_reason or "")
+    assert h.torque == 0.0
+    # the fault is on disk for the next start
+    assert reason in (faultlatch.load(h.state_dir) or "")
+
+
+def test_tilt_fault_and_wheel_speed_fault(tmp_path: Path) -> None:
+    h = Harness(tmp_path, make_config(safety={"max_tilt_deg": 4.0, "engage_tilt_deg": 3.5}))
+    h.drivers.inclinometer.truth.theta1 = math.radians(4.5)  # type: ignore[attr-defined]
+    h.cycles(1)
+    assert h.supervisor.state_name == "fault" and "tilt" in (h.supervisor.fault_reason or "")
+    assert h.torque == 0.0
+    h2 = Harness(tmp_path / "b", make_config(safety={"max_wheel_speed_rad_s": 50}))
+    h2.cycles(3)  # from 3° the wheel spins up past 50 rad/s within a few cycles
+    h2.cycles(20)
+    assert "wheel speed" in (h2.supervisor.fault_reason or "")
+    assert h2.torque == 0.0
+
+
+def test_overruns_in_a_row_latch_a_fault(tmp_path: Path) -> None:
+    h = Harness(tmp_path, make_config(safety={"max_overruns": 3}))
+    h.cycles(2)
+    for n in range(1, 4):
+        h.service.on_overrun(n)
+    assert h.supervisor.state_name == "running"
+    h.service.on_overrun(4)
+    h.cycles(1)
+    assert h.supervisor.fault_reason == "4 overruns in a row" and h.torque == 0.0
+
+
+def test_reset_clears_the_latch_and_disarms(tmp_path: Path) -> None:
+    faultlatch.persist(tmp_path / "state", "tilt")
+    h = Harness(tmp_path, latched="latched from an earlier run: tilt")
+    h.cycles(3)
+    assert h.supervisor.state_name == "fault" and h.torque == 0.0
+    assert h.service.handle({"cmd": "arm"})["ok"] is False
+    assert h.service.handle({"cmd": "reset"}) == {"ok": True, "state": "disarmed"}
+    assert faultlatch.load(tmp_path / "state") is None
+    assert h.service.handle({"cmd": "reset"})["ok"] is False
+    assert h.service.handle({"cmd": "arm"}) == {"ok": True, "state": "idle"}
+
+
+def test_stop_is_a_last_real_cycle_at_zero_and_no_row_is_lost(tmp_path: Path) -> None:
+    h = Harness(tmp_path)
+    h.cycles(120)
+    h.service.request_stop("test")
+    h.cycles(10)
+    assert not h.running
+    assert h.torque == 0.0
+    rows = h.rows()
+    assert [int(r[0]) for r in rows] == list(range(121))
+    assert rows[-1][10] == "stopping" and float(rows[-1][6]) == 0.0 and float(rows[-1][7]) == 0.0
+    assert all(r[10] == "running" for r in rows[:-1])
+    t = [float(r[1]) for r in rows]
+    assert t[0] == 0.0 and t[-1] == pytest.approx(1.2)
+
+
+def test_status_has_the_contract_fields(tmp_path: Path) -> None:
+    h = Harness(tmp_path)
+    h.cycles(10)
+    status = h.service.handle({"cmd": "status"})
+    for key in ("state", "fault_reason", "cycles", "overruns", "wake_latency_us", "theta1_deg",
+                "uptime_s", "drivers"):
+        assert key in status
+    assert set(status["wake_latency_us"]) == {"p50", "p99", "max"}
+    assert set(status["drivers"]) == {"inclinometer", "encoder", "motor"}
+    assert h.service.handle({"cmd": "bogus"})["ok"] is False
+
+
+def test_the_cycle_allocates_nothing_over_100k_cycles(tmp_path: Path) -> None:
+    """sys.getallocatedblocks stays flat while the loop runs 10⁵ cycles (slack included)."""
+    cfg = make_config(sim={"initial_tilt_deg": 1.0})
+    clock = VirtualClock(0)
+    drivers = build_all(DriverContext(cfg, clock))
+    ring = TelemetryRing(256, with_truth=True)
+    service = ControlService(cfg, drivers, Supervisor(armed=True), clock, writer=None, ring=ring,
+                             server=None, notifier=Notifier.from_environ({}), state_dir=None,
+                             stats=LoopStats(PERIOD_NS, capacity=1024))
+    samples: list[int] = []
+
+    class Counting:
+        def cycle(self, index: int, deadline_ns: int, wake_ns: int) -> None:
+            service.cycle(index, deadline_ns, wake_ns)
+
+        def slack(self, next_deadline_ns: int) -> bool:
+            ok = service.slack(next_deadline_ns)
+            n = service.stats.cycles
+            if n % 10_000 == 0:
+                samples.append(sys.getallocatedblocks())
+            return ok and n < 100_000
+
+    Loop(PERIOD_NS, clock, clock.sleep_until, service.stats).run(Counting())
+    assert service.supervisor.state_name == "running"
+    # the first samples include warm-up (ring filling, caches); after that, flat
+    steady = samples[2:]
+    assert max(steady) - min(steady) < 50, samples
