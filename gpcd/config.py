@@ -61,7 +61,7 @@ class EstimatorConfig:
 
     kind: str = "difference"
     cutoff_hz: float = 20.0
-    process_noise_nm: float = 0.02
+    process_noise_nm: float = 0.1
     inclinometer_noise_deg: float = 0.05
     encoder_noise_rad: float = 1e-3
 
@@ -148,10 +148,11 @@ class DriveModel:
     The torque is at most ``current_limit_a`` × ``torque_constant_nm_per_a``. With ``back_emf``
     the drive applies V = clamp(R u / k_t, ±``supply_v``) and the wheel gets
     k_t (V − k_t θ̇2) / R, so the torque shrinks as the wheel speeds up. Defaults: maxon
-    EC-powermax 30 (200 W, 48 V): 0.0276 N m/A, 0.386 Ω; 25 A is a drive's peak current.
+    EC-powermax 30 (200 W, 48 V): 0.0276 N m/A, 0.386 Ω; 30 A, the peak current of a drive
+    for it (maxon ESCON 70/10, EPOS4 70/15), gives 0.828 N m.
     """
 
-    current_limit_a: float = 25.0
+    current_limit_a: float = 30.0
     torque_constant_nm_per_a: float = 0.0276
     back_emf: bool = False
     supply_v: float = 48.0
