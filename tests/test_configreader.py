@@ -1,0 +1,105 @@
+"""gpcd.configreader.Section: each typed getter's bounds and refusals, the dotted names of nested
+sections, and the refusal of keys no reader asked for."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import pytest
+
+from gpcd.configreader import ConfigError, Section
+
+
+def section(data: Any, prefix: str = "top") -> Section:
+    return Section("f.yaml", prefix, data)
+
+
+def refused(call: Any, key: str, words: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        call()
+    assert info.value.source == "f.yaml"
+    assert info.value.key == key
+    assert words in info.value.reason
+
+
+def test_error_text() -> None:
+    assert str(ConfigError("f.yaml", "a.b", "bad")) == "f.yaml: a.b: bad"
+    assert str(ConfigError("f.yaml", "", "no such file")) == "f.yaml: no such file"
+    assert isinstance(ConfigError("f", "k", "r"), ValueError)
+
+
+def test_absent_keys_give_defaults_and_none_is_empty() -> None:
+    s = section(None)
+    assert s.number("x", 1.5) == 1.5
+    assert s.integer("n", 3) == 3
+    assert s.boolean("b", True) is True
+    assert s.string("s", "v") == "v"
+    assert s.optional_number("o") is None and s.optional_integer("i") is None
+    assert s.optional_string("p") is None
+    s.finish()
+
+
+def test_number_bounds() -> None:
+    s = section({"x": 2, "y": 0.5})
+    assert s.number("x", 0.0, minval=2, maxval=2) == 2.0
+    assert isinstance(s.number("x", 0.0), float)
+    refused(lambda: s.number("x", 0.0, above=2), "top.x", "> 2")
+    refused(lambda: s.number("x", 0.0, below=2), "top.x", "< 2")
+    refused(lambda: s.number("x", 0.0, minval=2.5), "top.x", ">= 2.5")
+    refused(lambda: s.number("y", 0.0, maxval=0.25), "top.y", "<= 0.25")
+
+
+@pytest.mark.parametrize("value", ["1", True, None, [1], math.nan, -math.inf])
+def test_number_refuses_non_numbers(value: Any) -> None:
+    refused(lambda: section({"x": value}).number("x", 0.0), "top.x", "finite number")
+
+
+def test_integer() -> None:
+    s = section({"n": 5, "f": 5.0, "b": False})
+    assert s.integer("n", 0, minval=5, maxval=5) == 5
+    refused(lambda: s.integer("n", 0, minval=6), "top.n", ">= 6")
+    refused(lambda: s.integer("n", 0, maxval=4), "top.n", "<= 4")
+    refused(lambda: s.integer("f", 0), "top.f", "integer")
+    refused(lambda: s.integer("b", 0), "top.b", "integer")
+
+
+def test_boolean_string_choice_sign() -> None:
+    s = section({"b": 1, "s": 3, "c": "maybe", "sign": -1, "bad": 2, "t": True})
+    refused(lambda: s.boolean("b", False), "top.b", "true or false")
+    refused(lambda: s.string("s", ""), "top.s", "string")
+    refused(lambda: s.choice("c", "yes", ("yes", "no")), "top.c", "one of yes, no")
+    assert s.sign("sign") == -1
+    refused(lambda: s.sign("bad"), "top.bad", "1 or -1")
+    refused(lambda: s.sign("t"), "top.t", "1 or -1")
+
+
+def test_numbers() -> None:
+    s = section({"w": [1, 2.5, 0], "short": [1], "neg": [1, -1, 1], "text": "1 2 3"})
+    assert s.numbers("w", (), lengths=(3, 4), minval=0.0) == (1.0, 2.5, 0.0)
+    refused(lambda: s.numbers("short", (), lengths=(3, 4)), "top.short", "3 or 4 numbers")
+    refused(lambda: s.numbers("neg", (), lengths=(3,), minval=0.0), "top.neg", ">= 0")
+    refused(lambda: s.numbers("text", (), lengths=(3,)), "top.text", "3 numbers")
+    assert section({}).numbers("w", (1.0, 1.0, 1.0), lengths=(3,)) == (1.0, 1.0, 1.0)
+
+
+def test_nested_sections_have_dotted_names() -> None:
+    s = section({"runtime": {"telemetry": {"keep": -1}}}, prefix="")
+    inner = s.section("runtime").section("telemetry")
+    assert inner.prefix == "runtime.telemetry"
+    refused(lambda: inner.integer("keep", 5, minval=0), "runtime.telemetry.keep", ">= 0")
+    refused(lambda: section({"sub": [1]}).section("sub"), "top.sub", "mapping, not list")
+    refused(lambda: section("text", prefix=""), "(top level)", "mapping, not str")
+
+
+def test_finish_names_the_first_unread_key() -> None:
+    s = section({"a": 1, "typo": 2, "other": 3})
+    s.integer("a", 0)
+    refused(s.finish, "top.typo", "unknown key")
+    t = section({"a": 1})
+    t.integer("a", 0)
+    t.finish()
+
+
+def test_non_string_keys_are_refused() -> None:
+    refused(lambda: section({1: "x"}), "top.1", "strings")
