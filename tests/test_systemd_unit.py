@@ -174,7 +174,12 @@ _DAEMON_WORK = textwrap.dedent("""
         wx = "allowed"
     except OSError:
         wx = "refused"
-    report = rt.apply(RealtimeConfig(priority=10, lock_memory=False))
+    cpu = max(os.sched_getaffinity(0))
+    report = rt.apply(RealtimeConfig(priority=10, cpu=cpu, lock_memory=True))
+    notifier = sdnotify.Notifier.from_environ({"NOTIFY_SOCKET": "@gpcd-test-nobody-listens"})
+    notifier.ready()
+    notifier.tick(0)
+    notifier.close()
     rt.release(report)
     sys.stdout = open(os.devnull, "w")
     status = main(["simulate", "--duration", "0.5", "--json"])
@@ -193,8 +198,9 @@ _UNDER_MDWE = textwrap.dedent("""
 """)
 
 
-def run_daemon_work(prefix: list[str]) -> dict[str, object]:
-    run = subprocess.run([*prefix, sys.executable, "-c", _UNDER_MDWE, _DAEMON_WORK],
+def run_daemon_work(prefix: list[str], mdwe: bool = True) -> dict[str, object]:
+    sandbox = [sys.executable, "-c", _UNDER_MDWE] if mdwe else [sys.executable, "-c"]
+    run = subprocess.run([*prefix, *sandbox, _DAEMON_WORK],
                          capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     result: dict[str, object] = json.loads(run.stdout.strip().splitlines()[-1])
@@ -215,3 +221,35 @@ def test_the_daemon_runs_with_proc_subset_pid() -> None:
                               "sh", "-c", mount_proc, "sh"])
     assert result["cpuinfo"] is False  # the sandbox is real: only /proc/<pid> is left
     assert result["wx"] == "refused" and result["status"] == 0
+
+
+def expand_syscall_set(name: str) -> set[str]:
+    """The system calls of a ``SystemCallFilter=`` item, groups expanded by systemd-analyze."""
+    if not name.startswith("@"):
+        return {name}
+    run = analyze("syscall-filter", "--no-pager", name)
+    assert run.returncode == 0, run.stderr
+    names: set[str] = set()
+    for line in run.stdout.splitlines()[1:]:
+        item = line.strip()
+        if item and not item.startswith("#"):
+            names |= expand_syscall_set(item)
+    return names
+
+
+def test_every_system_call_of_the_daemon_passes_the_filter(
+        service: list[tuple[str, str]], tmp_path: Path) -> None:
+    allowed = {"execve", "exit", "exit_group", "getrlimit", "rt_sigreturn", "sigreturn"}
+    # systemd.exec(5): the calls above are always allowed; the filter lines apply in order.
+    for value in values(service, "SystemCallFilter"):
+        deny = value.startswith("~")
+        items = set().union(*(expand_syscall_set(i) for i in value.lstrip("~").split()))
+        allowed = allowed - items if deny else allowed | items
+    strace = shutil.which("strace")
+    assert strace is not None
+    trace = tmp_path / "trace"
+    result = run_daemon_work([strace, "-f", "-qq", "-o", str(trace)], mdwe=False)
+    assert result["status"] == 0 and result["rt_warnings"] == []
+    used = set(re.findall(r"^\d+\s+([a-z0-9_]+)\(", trace.read_text(), re.MULTILINE))
+    assert {"sched_setscheduler", "sched_setaffinity", "mlockall", "sendto"} <= used
+    assert used - allowed == set()
