@@ -1,0 +1,271 @@
+"""``kind: can`` encoder and motor on python-can's in-process ``virtual`` bus.
+
+The virtual bus has no controller, so no error states: bus-off and error-passive are injected as
+the error frames SocketCAN delivers (``drivers.canopen.encode_error_frame``), and a vanished
+interface as a bus whose receive raises.
+"""
+
+from __future__ import annotations
+
+import math
+import uuid
+from collections.abc import Iterator
+from typing import Any
+
+import can
+import pytest
+from drivertools import make
+
+from drivers import canopen
+from drivers.can_encoder import CanEncoder
+from drivers.can_motor import CanMotor
+from gpcd.clock import VirtualClock
+from gpcd.config import Config, MotorConfig
+from gpcd.configreader import ConfigError
+
+NODE = 3
+
+
+@pytest.fixture
+def channel() -> str:
+    return f"gpcd-test-{uuid.uuid4().hex}"
+
+
+@pytest.fixture
+def node(channel: str) -> Iterator[can.BusABC]:
+    """The drive's end of the bus."""
+    bus = can.Bus(interface="virtual", channel=channel)
+    yield bus
+    bus.shutdown()
+
+
+def can_options(channel: str, **options: Any) -> dict[str, Any]:
+    return {"interface": "virtual", "channel": channel, "node_id": NODE, **options}
+
+
+def send(bus: can.BusABC, cob_id: int, data: bytes) -> None:
+    bus.send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False))
+
+
+def position(bus: can.BusABC, count: int, type_: str = "int32", offset: int = 0) -> None:
+    send(bus, canopen.TPDO1 + NODE, canopen.encode_int(count, type_, offset))
+
+
+def heartbeat(bus: can.BusABC, state: int = canopen.OPERATIONAL) -> None:
+    send(bus, canopen.HEARTBEAT + NODE, canopen.encode_heartbeat(state))
+
+
+def error_frame(bus: can.BusABC, state: int) -> None:
+    can_id, data = canopen.encode_error_frame(state)
+    bus.send(can.Message(arbitration_id=can_id, data=data, is_error_frame=True,
+                         is_extended_id=False))
+
+
+def encoder(channel: str, clock: VirtualClock, shared: dict[str, Any] | None = None,
+            **options: Any) -> CanEncoder:
+    drv = make("encoder", "can", can_options(channel, counts_per_rev=4000, **options),
+               clock=clock, shared=shared)
+    assert isinstance(drv, CanEncoder)
+    return drv
+
+
+def motor(channel: str, clock: VirtualClock, shared: dict[str, Any] | None = None, sign: int = 1,
+          **options: Any) -> CanMotor:
+    config = Config(motor=MotorConfig(sign=sign))
+    drv = make("motor", "can", can_options(channel, **options), clock=clock, shared=shared,
+               config=config)
+    assert isinstance(drv, CanMotor)
+    return drv
+
+
+def test_position_pdo_unwrapped_and_restamped(channel: str, node: can.BusABC) -> None:
+    clock = VirtualClock(7_000)
+    with encoder(channel, clock) as drv:
+        assert drv.poll() is None  # nothing yet: no sample, no fault
+        position(node, 2**31 - 100)
+        position(node, 2**31 - 10)
+        s = drv.poll()
+        assert s is not None and s.stamp_ns == 7_000  # the loop's clock, not wall time
+        base = s.value
+        assert drv.poll() is None  # nothing new since
+        position(node, -(2**31) + 90)  # int32 overflow: +100 counts
+        clock.advance(10_000_000)
+        heartbeat(node)
+        s = drv.poll()
+        assert s is not None and s.stamp_ns == 7_000 + 10_000_000
+        assert s.value - base == pytest.approx(100 * 2 * math.pi / 4000)
+        assert drv.fault_reason is None
+
+
+def test_cia406_encoder_wraps_at_its_measuring_range(channel: str, node: can.BusABC) -> None:
+    clock = VirtualClock()
+    with encoder(channel, clock, type="uint32", range=1 << 12, offset=2, sign=-1) as drv:
+        position(node, 4000, "uint32", 2)
+        s = drv.poll()
+        assert s is not None
+        base = s.value
+        position(node, 50, "uint32", 2)  # through the top of a 12-bit range: +146 counts
+        s = drv.poll()
+        assert s is not None and s.value - base == pytest.approx(-146 * 2 * math.pi / 4000)
+        position(node, 5000, "uint32", 2)  # beyond the range: not a position
+        send(node, canopen.TPDO1 + NODE, b"\x00\x01")  # too short
+        assert drv.poll() is None
+        assert drv.bad_bytes == 2
+
+
+def test_heartbeat_loss_is_a_fault(channel: str, node: can.BusABC) -> None:
+    clock = VirtualClock()
+    with encoder(channel, clock, heartbeat_timeout_s=0.1) as drv:
+        for _ in range(30):  # 0.3 s with a beat every 50 ms
+            clock.advance(10_000_000)
+            if clock() % 50_000_000 == 0:
+                heartbeat(node)
+            position(node, 1)
+            drv.poll()
+        assert drv.fault_reason is None and drv.heartbeat.beats == 6
+        for _ in range(11):
+            clock.advance(10_000_000)
+            position(node, 1)
+            drv.poll()
+        assert drv.fault_reason is not None and "no heartbeat" in drv.fault_reason
+        assert drv.poll() is None
+
+
+@pytest.mark.parametrize("state,words", [(canopen.OPERATIONAL + 0x7A, "pre-operational"),
+                                         (0x04, "stopped"), (0x00, "rebooted")])
+def test_node_leaving_operational_is_a_fault(channel: str, node: can.BusABC, state: int,
+                                             words: str) -> None:
+    clock = VirtualClock()
+    with encoder(channel, clock) as drv:
+        heartbeat(node)
+        drv.poll()
+        assert drv.fault_reason is None
+        heartbeat(node, state)
+        drv.poll()
+        assert drv.fault_reason is not None and words in drv.fault_reason
+
+
+def test_bus_off_faults_every_driver_on_the_link(channel: str, node: can.BusABC) -> None:
+    clock = VirtualClock()
+    shared: dict[str, Any] = {}
+    enc = encoder(channel, clock, shared)
+    mot = motor(channel, clock, shared, torque_constant_nm_per_a=0.05)
+    assert enc.link is mot.link  # one bus for both
+    with enc, mot:
+        heartbeat(node)
+        position(node, 5)
+        assert enc.poll() is not None
+        error_frame(node, canopen.ERROR_BUS_OFF)
+        assert enc.poll() is None
+        mot.write(0.0)
+        for drv in (enc, mot):
+            assert drv.fault_reason is not None and "bus-off" in drv.fault_reason
+
+
+def test_error_passive_is_a_warning_not_a_fault(channel: str, node: can.BusABC) -> None:
+    clock = VirtualClock()
+    with encoder(channel, clock) as drv:
+        heartbeat(node)
+        error_frame(node, canopen.ERROR_PASSIVE)
+        position(node, 9)
+        assert drv.poll() is not None
+        assert drv.fault_reason is None
+        assert drv.warning is not None and "error-passive" in drv.warning
+        counters = drv.counters()
+        assert counters["error_frames"] == 1 and counters["error_passive"] == 1
+        error_frame(node, canopen.ERROR_ACTIVE)
+        drv.poll()
+        assert drv.warning is None and drv.fault_reason is None
+
+
+def test_vanished_interface_is_a_fault(channel: str, node: can.BusABC) -> None:
+    clock = VirtualClock()
+    with encoder(channel, clock) as drv:
+        assert drv.link.bus is not None
+        drv.link.bus.shutdown()  # recv now raises CanOperationError, as a downed interface does
+        assert drv.poll() is None
+        assert drv.fault_reason is not None and channel in drv.fault_reason
+
+
+def test_sync_producer_and_nmt_start(channel: str, node: can.BusABC) -> None:
+    clock = VirtualClock()
+    with encoder(channel, clock, sync=True, nmt_start=True) as drv:
+        nmt = node.recv(1.0)
+        assert nmt is not None and nmt.arbitration_id == canopen.NMT
+        assert bytes(nmt.data) == bytes((canopen.NMT_START, NODE))
+        for _ in range(3):
+            drv.poll()
+        syncs = [m for m in iter(lambda: node.recv(0.01), None)]
+        assert [(m.arbitration_id, len(m.data)) for m in syncs] == [(canopen.SYNC, 0)] * 3
+
+
+def rpdo(node: can.BusABC) -> can.Message:
+    msg = node.recv(1.0)
+    assert msg is not None and msg.arbitration_id == canopen.RPDO1 + NODE
+    return msg
+
+
+def test_motor_current_mode_setpoints_byte_exact(channel: str, node: can.BusABC) -> None:
+    clock = VirtualClock()
+    with motor(channel, clock, sign=-1, torque_constant_nm_per_a=0.05) as drv:
+        drv.write(0.1)  # 2 A, reversed by motor.sign
+        assert bytes(rpdo(node).data) == canopen.encode_int(-2000, "int16")
+        drv.write(1e6)  # clamped to the field, never wrapped
+        assert bytes(rpdo(node).data) == canopen.encode_int(-32768, "int16")
+        drv.zero()
+        assert bytes(rpdo(node).data) == b"\x00\x00"
+        drv.write(float("nan"))
+        assert bytes(rpdo(node).data) == b"\x00\x00"
+
+
+def test_motor_torque_mode_int32_at_offset(channel: str, node: can.BusABC) -> None:
+    clock = VirtualClock()
+    with motor(channel, clock, mode="torque", rated_torque_nm=0.4, type="int32", offset=2,
+               cob_id=0x301) as drv:
+        drv.write(-0.1)  # −250 ‰ of rated
+        msg = node.recv(1.0)
+        assert msg is not None and msg.arbitration_id == 0x301
+        assert bytes(msg.data) == b"\x00\x00" + canopen.encode_int(-250, "int32")
+
+
+def test_motor_send_failures_become_a_fault(channel: str, node: can.BusABC,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    clock = VirtualClock()
+    with motor(channel, clock, torque_constant_nm_per_a=0.05, heartbeat_timeout_s=0) as drv:
+        assert drv.link.bus is not None
+
+        def full(msg: can.Message, timeout: float | None = None) -> None:
+            raise can.CanOperationError("Transmit buffer full")
+
+        monkeypatch.setattr(drv.link.bus, "send", full)
+        drv.write(0.1)
+        drv.write(0.1)
+        assert drv.fault_reason is None  # a full queue for a moment is not yet a dead bus
+        drv.write(0.1)
+        assert drv.fault_reason is not None and "Transmit buffer full" in drv.fault_reason
+
+
+def test_motor_watches_its_heartbeat(channel: str, node: can.BusABC) -> None:
+    clock = VirtualClock()
+    with motor(channel, clock, torque_constant_nm_per_a=0.05, heartbeat_timeout_s=0.05) as drv:
+        heartbeat(node)
+        drv.write(0.0)
+        clock.advance(40_000_000)
+        drv.write(0.0)
+        assert drv.fault_reason is None
+        clock.advance(40_000_000)
+        drv.write(0.0)
+        assert drv.fault_reason is not None and "heartbeat" in drv.fault_reason
+
+
+def test_option_errors(channel: str) -> None:
+    clock = VirtualClock()
+    cases = [(lambda: motor(channel, clock), "drivers.motor.torque_constant_nm_per_a"),
+             (lambda: motor(channel, clock, mode="torque"), "drivers.motor.rated_torque_nm"),
+             (lambda: encoder(channel, clock, range=1000), "drivers.encoder.range"),
+             (lambda: encoder(channel, clock, node_id=128), "drivers.encoder.node_id"),
+             (lambda: encoder(channel, clock, sink=1), "drivers.encoder.sink")]
+    for build, key in cases:
+        with pytest.raises(ConfigError) as info:
+            build()
+        assert info.value.key == key
