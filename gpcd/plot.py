@@ -25,18 +25,26 @@ def read_run(path: str | Path) -> dict[str, np.ndarray]:
     """A telemetry CSV as columns; the ``state`` column is dropped."""
     p = Path(path)
     try:
-        with open(p, encoding="ascii") as f:
-            header = f.readline().strip().split(",")
-            keep = [j for j, name in enumerate(header) if name != "state"]
-            data = np.loadtxt(f, delimiter=",", usecols=keep, ndmin=2)
+        lines = p.read_text(encoding="ascii").splitlines()
     except FileNotFoundError:
         raise ConfigError(str(p), "", "no such file") from None
+    except OSError as exc:
+        raise ConfigError(str(p), "", f"cannot read: {exc.strerror}") from None
     except ValueError as exc:
         raise ConfigError(str(p), "", f"not a gpcd telemetry CSV ({exc})") from None
+    header = lines[0].strip().split(",") if lines else []
+    keep = [j for j, name in enumerate(header) if name != "state"]
     names = [header[j] for j in keep]
     missing = [n for n, *_ in PANELS if n not in names] + (["t"] if "t" not in names else [])
     if missing:
         raise ConfigError(str(p), "", f"not a gpcd telemetry CSV: no column {missing[0]!r}")
+    if len(lines) < 2:
+        # loadtxt would only warn, and the figure would be empty.
+        raise ConfigError(str(p), "", "no rows: the run recorded no cycle")
+    try:
+        data = np.loadtxt(lines[1:], delimiter=",", usecols=keep, ndmin=2)
+    except ValueError as exc:
+        raise ConfigError(str(p), "", f"not a gpcd telemetry CSV ({exc})") from None
     return {name: data[:, i] for i, name in enumerate(names)}
 
 
@@ -61,5 +69,9 @@ def plot_runs(paths: Sequence[str], output: str, *, labels: Sequence[str] | None
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    fig.savefig(output, dpi=110)
-    plt.close(fig)
+    try:
+        fig.savefig(output, dpi=110)
+    except OSError as exc:
+        raise ConfigError(str(output), "", f"cannot write: {exc.strerror or exc}") from None
+    finally:
+        plt.close(fig)
