@@ -1,0 +1,97 @@
+"""Packaging (issue 2 item 1): a wheel built from a copy of the source holds the packages gpcd,
+drivers and sim (every module of the tree), the default configs as ``gpcd.configs``, the console
+script ``gpcd``; and unpacked on its own it runs on the embedded sim default."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import zipfile
+from email.parser import Parser
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("gpcd", "drivers", "sim")
+
+
+@pytest.fixture(scope="module")
+def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """``pip wheel`` of a copy of the tree, so the build leaves nothing in the checkout."""
+    base = tmp_path_factory.mktemp("pkg")
+    src = base / "src"
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", "build")
+    for name in (*PACKAGES, "config"):
+        shutil.copytree(ROOT / name, src / name, ignore=ignore)
+    for name in ("pyproject.toml", "README.md"):
+        if (ROOT / name).exists():
+            shutil.copy(ROOT / name, src / name)
+    out = base / "dist"
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--quiet",
+                           "--disable-pip-version-check", "-w", str(out), str(src)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    (found,) = out.glob("gpcd-*.whl")
+    return found
+
+
+def names(wheel: Path) -> set[str]:
+    with zipfile.ZipFile(wheel) as z:
+        return set(z.namelist())
+
+
+def dist_info(wheel: Path, member: str) -> str:
+    with zipfile.ZipFile(wheel) as z:
+        (path,) = [n for n in z.namelist() if n.endswith(f".dist-info/{member}")]
+        return z.read(path).decode("utf-8")
+
+
+def test_every_module_of_the_three_packages_is_in_the_wheel(wheel: Path) -> None:
+    """Each .py under gpcd/, drivers/, sim/ of the source (subpackages too) is shipped."""
+    shipped = names(wheel)
+    source = {p.relative_to(ROOT).as_posix() for pkg in PACKAGES
+              for p in (ROOT / pkg).rglob("*.py") if "__pycache__" not in p.parts}
+    assert {f"{pkg}/__init__.py" for pkg in PACKAGES} <= source
+    assert source - shipped == set()
+
+
+def test_the_configs_are_package_data(wheel: Path) -> None:
+    """``config/*.yaml`` ship as ``gpcd/configs/*.yaml``, sim.yaml byte for byte."""
+    shipped = names(wheel)
+    assert "gpcd/configs/sim.yaml" in shipped and "gpcd/configs/__init__.py" in shipped
+    for yaml_file in (ROOT / "config").glob("*.yaml"):
+        assert f"gpcd/configs/{yaml_file.name}" in shipped
+    with zipfile.ZipFile(wheel) as z:
+        assert z.read("gpcd/configs/sim.yaml") == (ROOT / "config" / "sim.yaml").read_bytes()
+
+
+def test_console_script_and_metadata(wheel: Path) -> None:
+    entry_points = dist_info(wheel, "entry_points.txt")
+    assert "[console_scripts]" in entry_points
+    assert "gpcd = gpcd.cli:run" in entry_points
+    meta = Parser().parsestr(dist_info(wheel, "METADATA"))
+    assert meta["Name"] == "gpcd"
+    assert meta["Requires-Python"] == ">=3.10"
+    requires = " ".join(meta.get_all("Requires-Dist") or []).lower()
+    for dep in ("numpy", "scipy", "pyyaml", "structlog", "pytest", "matplotlib"):
+        assert dep in requires
+    assert {"test", "plot"} <= set(meta.get_all("Provides-Extra") or [])
+
+
+def test_the_unpacked_wheel_runs_on_its_embedded_default(wheel: Path, tmp_path: Path) -> None:
+    """Outside the checkout, with only the wheel's files first on the path: ``gpcd gain``."""
+    site = tmp_path / "site"
+    with zipfile.ZipFile(wheel) as z:
+        z.extractall(site)
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    code = ("import gpcd, gpcd.cli, sys; print(gpcd.__file__, file=sys.stderr); "
+            "sys.exit(gpcd.cli.main(['gain', '--json']))")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr.strip().startswith(str(site))
+    assert json.loads(proc.stdout)["horizon"] == 40
