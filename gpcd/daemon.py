@@ -12,7 +12,6 @@ import dataclasses
 import math
 import os
 import signal
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
@@ -23,6 +22,7 @@ import structlog
 from drivers.base import DriverContext
 from drivers.registry import Drivers, build_all
 from gpcd import faultlatch, logs, paths, rt
+from gpcd.clock import HeldClock
 from gpcd.config import Config, DriverSpec
 from gpcd.control import ControlServer
 from gpcd.cycle import Cycle, make_step
@@ -216,7 +216,7 @@ def run(config: Config, options: Options, on_ready: Any = None) -> int:
     Raises ConfigError / UnstableGainError (bad input, before anything is opened),
     AlreadyRunning and DriverError (runtime failures).
     """
-    clock = time.monotonic_ns
+    clock = HeldClock()
     if options.dry_run:
         config = dataclasses.replace(config, drivers=dataclasses.replace(
             config.drivers, motor=DriverSpec("none", key=config.drivers.motor.key)))
@@ -266,6 +266,7 @@ def run(config: Config, options: Options, on_ready: Any = None) -> int:
         if on_ready is not None:
             on_ready()
         loop = Loop(period_ns, clock, sleep_then_spin(clock), stats, service.on_overrun)
+        clock.start()
         try:
             loop.run(service)
         finally:
