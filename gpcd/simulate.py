@@ -69,6 +69,13 @@ def run(config: Config, duration_s: float, out: str | Path | None = None) -> Sim
     period_ns = round(config.controller.period_s * 1e9)
     n = max(1, round(duration_s / config.controller.period_s))
     ring = TelemetryRing(n, with_truth=True)
+    writer = None
+    if out is not None:
+        # Opened before the run, so a bad path is refused at once, not after the simulation.
+        try:
+            writer = CsvWriter(out, ring)
+        except OSError as exc:
+            raise ConfigError(str(out), "", f"cannot write: {exc.strerror or exc}") from None
     cycle = Cycle(drivers, step, config.motor.torque_per_volt, ring)
     step.reset(clock())
     start = clock()
@@ -79,8 +86,7 @@ def run(config: Config, duration_s: float, out: str | Path | None = None) -> Sim
         cycle.record(k, (deadline - start) * 1e-9, 0.0, 0.0)
         if supervisor.state == FAULT:
             break
-    if out is not None:
-        writer = CsvWriter(out, ring)
+    if writer is not None:
         writer.close()
     columns = _columns(ring)
     return SimRun(_summarise(columns, config.controller.period_s, supervisor.fault_reason),

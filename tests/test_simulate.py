@@ -197,3 +197,15 @@ def test_stable_means_the_whole_last_second() -> None:
     assert np.max(np.abs(np.degrees(c["theta1_true"][last]))) > 0.5
     assert abs(r.summary.final_tilt_deg) < 0.5 and r.summary.fault is None
     assert r.summary.stable is False
+
+
+@pytest.mark.parametrize("target", ["dir", "file-as-parent"])
+def test_an_unwritable_out_is_refused_in_one_line(target: str, cli: Cli, tmp_path: Path) -> None:
+    """``--out`` a directory, or below a regular file: exit 2, one line naming it, no traceback,
+    and (opened before the run) no summary printed."""
+    blocker = tmp_path / "plain"
+    blocker.write_text("x")
+    out = tmp_path if target == "dir" else blocker / "run.csv"
+    r = cli(["simulate", "--duration", "1", "--out", out, "--json"])
+    assert r.status == 2 and r.out == ""
+    assert r.err.count("\n") == 1 and f"{out}: cannot write" in r.err
