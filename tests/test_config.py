@@ -191,3 +191,33 @@ def test_refusal_as_a_process(text: str, words: str, write_config: Callable[...,
     assert proc.stdout == ""
     assert proc.stderr.count("\n") == 1 and str(path) + words in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+@pytest.fixture
+def real_kind(monkeypatch: pytest.MonkeyPatch) -> str:
+    """A stand-in real driver kind for every role, registered for one test."""
+    from drivers import registry
+
+    for role in ("inclinometer", "encoder", "motor"):
+        monkeypatch.setitem(registry.BUILTIN[role], "rigtest", "no_such_module:Driver")
+    return "rigtest"
+
+
+def test_mixing_sim_and_real_drivers_is_refused(real_kind: str, cli: Cli,
+                                                write_config: Callable[..., Path]) -> None:
+    path = write_config(f"drivers:\n  encoder: {{kind: {real_kind}}}\n")
+    r = cli(["gain", "--config", path])
+    assert r.status == 2 and r.err.count("\n") == 1
+    assert f"{path}: drivers.encoder.kind: mixes sim and real" in r.err
+    allowed = load(write_config(f"drivers:\n  encoder: {{kind: {real_kind}}}\n"
+                                "  allow_mixed: true\n", "mixed.yaml"))
+    assert allowed.drivers.encoder.kind == real_kind and allowed.drivers.allow_mixed
+
+
+def test_arming_defaults_to_manual_unless_all_drivers_are_sim(real_kind: str) -> None:
+    """DESIGN.md: auto arming is the default for sim drivers only (a dry-run motor counts)."""
+    rig = parse("drivers:\n" + "".join(f"  {r}: {{kind: {real_kind}}}\n"
+                                       for r in ("inclinometer", "encoder", "motor")), "<rig>")
+    assert rig.safety.arming == "manual"
+    assert parse("drivers: {motor: {kind: none}}\n", "<dry>").safety.arming == "auto"
+    assert parse("safety: {arming: manual}\n", "<sim>").safety.arming == "manual"

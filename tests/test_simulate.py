@@ -209,3 +209,18 @@ def test_an_unwritable_out_is_refused_in_one_line(target: str, cli: Cli, tmp_pat
     r = cli(["simulate", "--duration", "1", "--out", out, "--json"])
     assert r.status == 2 and r.out == ""
     assert r.err.count("\n") == 1 and f"{out}: cannot write" in r.err
+
+
+def test_real_drivers_are_refused_before_any_is_built(
+        monkeypatch: pytest.MonkeyPatch, cli: Cli, write_config: Callable[..., Path]) -> None:
+    """A rig config (every role a real kind — here a stand-in registered for the test, whose
+    import would fail): refused by simulate at drivers.inclinometer.kind, nothing imported."""
+    from drivers import registry
+
+    for role in ("inclinometer", "encoder", "motor"):
+        monkeypatch.setitem(registry.BUILTIN[role], "rigtest", "no_such_module:Driver")
+    path = write_config("drivers:\n  inclinometer: {kind: rigtest}\n  encoder: {kind: rigtest}\n"
+                        "  motor: {kind: rigtest}\n")
+    r = cli(["simulate", "--config", path])
+    assert r.status == 2 and r.err.count("\n") == 1
+    assert f"{path}: drivers.inclinometer.kind: " in r.err and "'rigtest'" in r.err
