@@ -1,0 +1,79 @@
+"""``gpcd calibrate [RUN.csv] [--settle S] [--json]``: the inclinometer's mounting bias from the
+wheel's steady drift in a run (:mod:`gpcd.calibrate`), and the ``offset_deg`` that cancels it.
+
+Without RUN.csv the config is simulated (``--duration``), which is how it is tested: a sim with a
+known ``sim.sensor_model.inclinometer.bias_deg`` must give it back.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from gpcd import simulate
+from gpcd.calibrate import (
+    CalibrationError,
+    estimate_bias,
+    read_telemetry,
+    simulated_drift_per_degree,
+    steady_rows,
+)
+from gpcd.cli import EXIT_OK, UsageError, add_common, config_of, positive_float, print_json
+from gpcd.design import gain_for
+from gpcd.safety import RUNNING
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("calibrate", help="estimate the inclinometer bias from the wheel's drift")
+    add_common(p)
+    p.add_argument("run", nargs="?", metavar="RUN.csv",
+                   help="telemetry of a run at rest (default: simulate the config)")
+    p.add_argument("--settle", type=float, default=5.0, metavar="S",
+                   help="seconds after engaging to ignore (default 5)")
+    p.add_argument("--duration", type=positive_float, default=20.0, metavar="S",
+                   help="simulated seconds when no RUN.csv is given (default 20)")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    config = config_of(args)
+    if args.settle < 0:
+        raise UsageError("gpcd calibrate: --settle must be >= 0")
+    gain = gain_for(config)
+    try:
+        if args.run is None:
+            try:
+                run = simulate.run(config, args.duration)
+            except ValueError as exc:
+                raise UsageError(f"{config.source}: {exc}") from None
+            if run.summary.fault is not None:
+                raise CalibrationError(f"the simulated run faulted: {run.summary.fault}")
+            columns = dict(run.columns)
+            columns["running"] = run.columns["state"] == RUNNING
+        else:
+            columns = read_telemetry(args.run)
+        mask = steady_rows(columns, args.settle)
+        options = config.drivers.inclinometer.options
+        # A model-based estimate does not follow a biased reading: use the whole loop's ratio.
+        drift = (simulated_drift_per_degree(config) if config.estimator.kind == "kalman"
+                 else None)
+        cal = estimate_bias(gain, config.plant, columns["t"][mask], columns["theta2"][mask],
+                            columns["u"][mask], current_offset_deg=float(options.get(
+                                "offset_deg", 0.0)), sign=int(options.get("sign", 1)),
+                            drift_rad_s_per_deg=drift)
+    except CalibrationError as exc:
+        raise UsageError(f"gpcd calibrate: {exc}") from None
+    if args.json:
+        print_json(cal.to_json())
+        return EXIT_OK
+    lo, hi = cal.window_s
+    print(f"wheel drift      {cal.wheel_speed_rad_s:+.2f} rad/s over {lo:.2f}-{hi:.2f} s "
+          f"({cal.rows} rows), mean torque {cal.mean_torque_nm:+.4f} N m")
+    source = "the simulated loop" if drift is not None else "the gain's -K0/K2"
+    print(f"drift per degree {cal.drift_rad_s_per_deg:+.2f} rad/s per degree of bias ({source})")
+    print(f"bias             {cal.bias_deg:+.4f} deg")
+    print(f"proposed         drivers.inclinometer.offset_deg: {cal.offset_deg:.4f}")
+    if not np.isfinite(cal.bias_deg):
+        raise UsageError("gpcd calibrate: no finite estimate")
+    return EXIT_OK
