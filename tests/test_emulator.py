@@ -1,0 +1,239 @@
+"""The rig emulator behind the real drivers, in process and in lockstep on a virtual clock.
+
+The same controller step as the daemon (``gpcd.cycle``) runs on drivers built from the config
+the emulator emits: serial on its pty, counter and IIO DAC on its folders; and, on python-can's
+virtual bus, the CAN encoder and motor against an emulated CANopen drive.
+"""
+
+from __future__ import annotations
+
+import math
+import select
+import uuid
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+import pytest
+
+from drivers import canopen
+from drivers.base import DriverContext, Inclinometer, Sample
+from drivers.registry import Drivers, build, build_all
+from gpcd.clock import VirtualClock
+from gpcd.config import Config, parse
+from gpcd.cycle import Cycle, make_step
+from gpcd.design import gain_for
+from gpcd.safety import FAULT, RUNNING, Supervisor
+from gpcd.telemetry import TelemetryRing
+from sim.emulator import (
+    COUNTER_CEILING,
+    COUNTS_PER_REV,
+    CanDrive,
+    Emulator,
+    EmulatorOptions,
+    Push,
+)
+
+PERIOD_NS = 10_000_000
+TICK_NS = 1_000_000
+
+
+@dataclass
+class Run:
+    tilt_deg: list[float] = field(default_factory=list)
+    raw_counts: list[int] = field(default_factory=list)
+
+
+class Loop:
+    """The controller step on ``drivers``, the emulator ticking at 1 kHz between cycles."""
+
+    def __init__(self, config: Config, emulator: Emulator, drivers: Drivers,
+                 clock: VirtualClock) -> None:
+        self.emulator = emulator
+        self.drivers = drivers
+        self.clock = clock
+        self.supervisor = Supervisor(armed=True)
+        self.step = make_step(config, gain_for(config), self.supervisor)
+        self.cycle = Cycle(drivers, self.step, config.motor.torque_per_volt,
+                           TelemetryRing(16, with_truth=False))
+        self.step.reset(clock())
+
+    def run(self, seconds: float, run: Run | None = None) -> None:
+        for _ in range(round(seconds * 1e9 / PERIOD_NS)):
+            for _ in range(PERIOD_NS // TICK_NS):
+                self.clock.advance(TICK_NS)
+                self.emulator.tick()
+            serial = getattr(self.drivers.inclinometer, "serial", None)
+            if serial is not None and not serial.in_waiting:
+                # The pty hands bytes over on a kernel worker: wait for this period's frames
+                # (on a virtual clock, real time passes only here).
+                select.select([serial.fd], [], [], 0.2)
+            self.cycle.control(self.clock())
+            if run is not None:
+                run.tilt_deg.append(math.degrees(self.emulator.body.plant.theta1))
+                if self.emulator.rig is not None:
+                    run.raw_counts.append(int(self.emulator.rig.counter_path.read_text()))
+
+
+def sysfs_loop(tmp_path: Path, options: EmulatorOptions) -> tuple[Loop, Config]:
+    clock = VirtualClock(10**9)
+    emulator = Emulator(Config(), tmp_path / "rig", options, clock=clock)
+    emulator.open()
+    config = parse(emulator.rig_config(), "<emitted>")
+    drivers = build_all(DriverContext(config, clock))
+    for d in drivers.all():
+        d.open()
+    return Loop(config, emulator, drivers, clock), config
+
+
+def close(loop: Loop) -> None:
+    for d in loop.drivers.all():
+        d.close()
+    loop.emulator.close()
+
+
+def test_emitted_config_names_the_real_drivers(tmp_path: Path) -> None:
+    loop, config = sysfs_loop(tmp_path, EmulatorOptions())
+    try:
+        assert [config.drivers.spec(r).kind for r in ("inclinometer", "encoder", "motor")] == \
+            ["serial", "counter", "iio-dac"]
+        assert config.safety.arming == "auto"
+        assert "arming: auto" in loop.emulator.rig_config()
+        assert loop.emulator.rig is not None
+        assert config.drivers.inclinometer.options["port"] == loop.emulator.rig.port
+    finally:
+        close(loop)
+
+
+def test_holds_through_a_push_with_line_noise_and_a_wrapping_counter(tmp_path: Path) -> None:
+    options = EmulatorOptions(initial_tilt_deg=3.0, pushes=(Push(1.5, 0.5, 0.1),),
+                              line_noise=0.05, bad_checksums=0.05, seed=7)
+    loop, _ = sysfs_loop(tmp_path, options)
+    try:
+        run = Run()
+        loop.run(5.0, run)
+        rig = loop.emulator.rig
+        assert rig is not None
+        assert loop.supervisor.state == RUNNING, loop.supervisor.fault_reason
+        assert not loop.emulator.body.held
+        assert max(abs(t) for t in run.tilt_deg[160:]) > 1.0  # the push did move it
+        assert max(abs(t) for t in run.tilt_deg[-100:]) < 0.5  # and it came back
+        # Every rejected byte is one the emulator spoiled: the noise and the corrupted frames.
+        spoiled = rig.noise_bytes + rig.corrupted * 8
+        assert rig.corrupted > 5 and rig.noise_bytes > 50
+        assert abs(loop.drivers.inclinometer.bad_bytes - spoiled) <= 20
+        # The 16-bit count wrapped, and the driver's wheel angle followed the true one.
+        assert max(run.raw_counts) > COUNTER_CEILING - 100 and min(run.raw_counts) < 1000
+        plant = loop.emulator.body.plant
+        wheel = loop.drivers.encoder.poll()
+        assert wheel is not None
+        assert abs(plant.theta2) > 2 * math.pi * 51 / COUNTS_PER_REV
+        assert wheel.value - (COUNTER_CEILING - 50) * 2 * math.pi / COUNTS_PER_REV == \
+            pytest.approx(plant.theta2, abs=2 * 2 * math.pi / COUNTS_PER_REV)
+    finally:
+        close(loop)
+
+
+def test_zero_leaves_the_dac_at_zero_volts_and_a_vanished_rig_is_a_fault(
+        tmp_path: Path) -> None:
+    loop, _ = sysfs_loop(tmp_path, EmulatorOptions(initial_tilt_deg=2.0))
+    try:
+        loop.run(0.5)
+        rig = loop.emulator.rig
+        assert rig is not None
+        assert rig.last_raw != rig.zero_raw  # it was driving
+        loop.drivers.motor.zero()
+        assert rig.torque_nm(0.25) == 0.0 and rig.last_raw == 2048
+        loop.emulator.close()  # the pty's far end closes: the adapter is unplugged
+        loop.cycle.control(loop.clock())
+        assert loop.supervisor.state == FAULT
+        assert "inclinometer" in (loop.supervisor.fault_reason or "")
+    finally:
+        for d in loop.drivers.all():
+            d.close()
+
+
+class TruthInclinometer(Inclinometer):
+    """The emulated body angle, exact: the CAN tests need no serial line."""
+
+    def __init__(self, emulator: Emulator, clock: VirtualClock) -> None:
+        self.emulator = emulator
+        self.clock = clock
+        self.sample = Sample()
+
+    @classmethod
+    def from_options(cls, options: object, ctx: DriverContext) -> TruthInclinometer:
+        raise NotImplementedError
+
+    def poll(self) -> Sample:
+        self.sample.value = self.emulator.body.plant.theta1
+        self.sample.stamp_ns = self.clock()
+        return self.sample
+
+
+@pytest.fixture
+def can_loop(tmp_path: Path) -> Iterator[tuple[Loop, CanDrive, can.BusABC]]:
+    channel = f"gpcd-emu-{uuid.uuid4().hex}"
+    text = f"""
+drivers:
+  inclinometer: {{kind: sim}}
+  encoder: {{kind: can, interface: virtual, channel: {channel}, node_id: 2,
+             counts_per_rev: {COUNTS_PER_REV}, heartbeat_timeout_s: 0.3}}
+  motor: {{kind: can, interface: virtual, channel: {channel}, node_id: 2,
+           torque_constant_nm_per_a: 0.05}}
+  allow_mixed: true
+"""
+    config = parse(text, "<can>")
+    clock = VirtualClock(10**9)
+    drive_bus = can.Bus(interface="virtual", channel=channel)
+    options = EmulatorOptions(initial_tilt_deg=3.0, pushes=(Push(1.0, 0.4, 0.1),))
+    drive = CanDrive(drive_bus, 2, 0.05, options)
+    emulator = Emulator(config, tmp_path, options, clock=clock, can_drive=drive)
+    ctx = DriverContext(config, clock)
+    drivers = Drivers(TruthInclinometer(emulator, clock),
+                      build(config.drivers.encoder, "encoder", ctx),  # type: ignore[arg-type]
+                      build(config.drivers.motor, "motor", ctx))  # type: ignore[arg-type]
+    for d in drivers.all():
+        d.open()
+    emulator.open()
+    yield Loop(config, emulator, drivers, clock), drive, drive_bus
+    for d in drivers.all():
+        d.close()
+    drive_bus.shutdown()
+
+
+def test_can_drive_holds_through_a_push_then_heartbeat_loss_zeroes_it(
+        can_loop: tuple[Loop, CanDrive, can.BusABC]) -> None:
+    loop, drive, _ = can_loop
+    run = Run()
+    loop.run(3.0, run)
+    assert loop.supervisor.state == RUNNING, loop.supervisor.fault_reason
+    assert max(abs(t) for t in run.tilt_deg[100:]) > 1.0
+    assert max(abs(t) for t in run.tilt_deg[-50:]) < 0.5
+    assert drive.setpoint_ma != 0
+    drive.beating = False  # the drive hangs: no more heartbeats
+    loop.run(0.5)
+    assert loop.supervisor.state == FAULT
+    assert "heartbeat" in (loop.supervisor.fault_reason or "")
+    assert drive.torque_nm(loop.clock()) == 0.0  # the loop wrote zero once it faulted
+
+
+def test_can_bus_off_is_a_fault(can_loop: tuple[Loop, CanDrive, can.BusABC]) -> None:
+    loop, drive, drive_bus = can_loop
+    loop.run(0.3)
+    assert loop.supervisor.state == RUNNING, loop.supervisor.fault_reason
+    can_id, data = canopen.encode_error_frame(canopen.ERROR_BUS_OFF)
+    drive_bus.send(can.Message(arbitration_id=can_id, data=data, is_error_frame=True,
+                               is_extended_id=False))
+    loop.run(0.01)
+    assert loop.supervisor.state == FAULT
+    assert "bus-off" in (loop.supervisor.fault_reason or "")
+
+
+def test_push_parsing() -> None:
+    assert Push.parse("8:0.5") == Push(8.0, 0.5, 0.1)
+    assert Push.parse("12:-0.3:0.05") == Push(12.0, -0.3, 0.05)
+    for bad in ("8", "x:1", "-1:0.5", "1:0.5:0", "1:nan"):
+        with pytest.raises(ValueError):
+            Push.parse(bad)
