@@ -26,20 +26,27 @@ class NoDaemon(Exception):
     """Nothing answers on the runtime directory's socket."""
 
 
+SO_PEERGROUPS = getattr(socket, "SO_PEERGROUPS", 59)
+"""Linux ≥ 4.13: the peer's supplementary groups (Python names no constant for it)."""
+
+
 def peer_allowed(conn: socket.socket) -> bool:
-    """Root, our own user, or a process whose groups include ours."""
-    pid, uid, gid = struct.unpack("3i", conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED,
-                                                        struct.calcsize("3i")))
-    if uid in (0, os.geteuid()) or gid == os.getegid():
+    """Root, our own user, or a process whose primary or supplementary groups include ours.
+
+    The groups come from the kernel (SO_PEERGROUPS), not /proc: under systemd's
+    ProtectProc=invisible the daemon cannot see other users' processes.
+    """
+    _, uid, gid = struct.unpack("3i", conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED,
+                                                      struct.calcsize("3i")))
+    ours = os.getegid()
+    if uid in (0, os.geteuid()) or gid == ours:
         return True
     try:
-        with open(f"/proc/{pid}/status", encoding="ascii") as f:
-            for line in f:
-                if line.startswith("Groups:"):
-                    return str(os.getegid()) in line.split()[1:]
+        # 1024 bytes, 256 gids, is the most Python reads
+        raw = conn.getsockopt(socket.SOL_SOCKET, SO_PEERGROUPS, 1024)
     except OSError:
-        pass
-    return False
+        return False
+    return ours in struct.unpack(f"{len(raw) // 4}I", raw)
 
 
 class _Pending:

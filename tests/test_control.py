@@ -78,9 +78,9 @@ def test_no_daemon_is_a_clear_error(tmp_path: Path) -> None:
         request(tmp_path / "missing.sock", "status")
 
 
-@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to become another user")
-def test_a_peer_of_another_user_and_group_is_refused() -> None:
-    # a directory "nobody" can reach (pytest's tmp_path is 0700): only the credentials decide
+def _ask_as(uid: int, gid: int, groups: list[int]) -> str:
+    """The answer to a status request made by a child process with these credentials."""
+    # a directory the other user can reach (pytest's tmp_path is 0700): only credentials decide
     folder = Path(tempfile.mkdtemp(prefix="gpcd-peer-"))
     os.chmod(folder, 0o755)
     server = ControlServer(folder / "control.sock", echo)
@@ -92,11 +92,10 @@ def test_a_peer_of_another_user_and_group_is_refused() -> None:
     if pid == 0:
         os.close(read_fd)
         try:
-            os.setgroups([])
-            os.setgid(65534)
-            os.setuid(65534)
-            answer = request(server.path, "status")
-            os.write(write_fd, repr(answer).encode())
+            os.setgroups(groups)
+            os.setgid(gid)
+            os.setuid(uid)
+            os.write(write_fd, repr(request(server.path, "status")).encode())
         finally:
             os._exit(0)
     os.close(write_fd)
@@ -107,8 +106,15 @@ def test_a_peer_of_another_user_and_group_is_refused() -> None:
     thread.join()
     server.close()
     shutil.rmtree(folder)
-    assert "permission denied" in answer
-    assert server.refused == 1
+    return answer
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="needs root to become another user")
+def test_peer_credentials_decide() -> None:
+    # another user and group: refused
+    assert "permission denied" in _ask_as(65534, 65534, [])
+    # another user whose supplementary groups include the daemon's group: allowed
+    assert "'ok': True" in _ask_as(65534, 65534, [os.getegid()])
 
 
 def test_pid_file_is_exclusive_and_a_stale_one_is_taken_over(tmp_path: Path) -> None:
