@@ -224,3 +224,35 @@ def test_real_drivers_are_refused_before_any_is_built(
     r = cli(["simulate", "--config", path])
     assert r.status == 2 and r.err.count("\n") == 1
     assert f"{path}: drivers.inclinometer.kind: " in r.err and "'rigtest'" in r.err
+
+
+def test_small_tilt_follows_the_linear_closed_loop() -> None:
+    """From 0.2° the whole chain — sim drivers, ZOH, backward differences, law — must follow
+    the linear closed loop computed here: eq (2) with θ2 as a fourth state, discretised by
+    scipy, velocities as differences of the sampled angles (0 at the first sample)."""
+    from scipy.signal import cont2discrete
+
+    from gpcd.gpc import compute_gain
+    from gpcd.model import PlantParams
+
+    p, period = PlantParams(), 0.01
+    w2 = p.ml * p.g / p.inertia
+    a_c = np.array([[0, 1, 0, 0], [w2, 0, 0, 0], [0, 0, 0, 1], [-w2, 0, 0, 0]], dtype=float)
+    b_c = np.array([[0], [-1 / p.inertia], [0], [(p.inertia + p.i2) / (p.inertia * p.i2)]])
+    a_d, b_d, *_ = cont2discrete((a_c, b_c, np.eye(4), np.zeros((4, 1))), period, method="zoh")
+    k = np.array(compute_gain(p, period, 40, 40.0).K)
+    z = np.array([math.radians(0.2), 0.0, 0.0, 0.0])
+    prev, u = z.copy(), 0.0
+    theta1, torque = [], []
+    for step in range(300):
+        rates = (z[[0, 2]] - prev[[0, 2]]) / period if step else np.zeros(2)
+        u = u - k @ np.array([z[0], rates[0], rates[1], u])
+        theta1.append(z[0])
+        torque.append(u)
+        prev = z
+        z = a_d @ z + b_d[:, 0] * u
+    r = simulate(3.0, "initial_tilt_deg: 0.2")
+    scale = math.radians(0.2)
+    np.testing.assert_allclose(r.columns["theta1_true"], theta1, rtol=0, atol=2e-5 * scale)
+    np.testing.assert_allclose(r.columns["u"], torque, rtol=0,
+                               atol=2e-5 * float(np.max(np.abs(torque))))
