@@ -9,6 +9,8 @@ control-socket request, the end of ``--duration``. Every exit path writes zero t
 from __future__ import annotations
 
 import dataclasses
+import faulthandler
+import gc
 import math
 import os
 import signal
@@ -40,6 +42,7 @@ TELEMETRY_SLICE_ROWS = 16
 STATUS_WINDOW = 4096
 """Cycles over which status reports latency percentiles."""
 RING_SECONDS = 10.0
+GC_INTERVAL_NS = 1_000_000_000
 
 
 @dataclass
@@ -79,6 +82,7 @@ class ControlService:
         self.ready = False
         self.started_ns = clock()
         self.last_flush_ns = self.started_ns
+        self.last_gc_ns = self.started_ns
         self.log = log if log is not None else logs.get()
         self.step.reset(self.started_ns)
 
@@ -129,6 +133,11 @@ class ControlService:
                 self.last_flush_ns = now
         if self.server is not None and clock() < budget_end:
             self.server.serve_once(now)
+        if now - self.last_gc_ns > GC_INTERVAL_NS and clock() < budget_end:
+            # the collector is disabled (gpcd.rt): sweep the young cycles the slack's JSON and
+            # logging leave behind, a generation-0 pass of a few microseconds
+            gc.collect(0)
+            self.last_gc_ns = now
         return True
 
     def _state_changed(self) -> None:
@@ -217,6 +226,8 @@ def run(config: Config, options: Options, on_ready: Any = None) -> int:
     AlreadyRunning and DriverError (runtime failures).
     """
     clock = HeldClock()
+    # a loop stalled until the watchdog's SIGABRT leaves its Python stack in the journal
+    faulthandler.enable()
     if options.dry_run:
         config = dataclasses.replace(config, drivers=dataclasses.replace(
             config.drivers, motor=DriverSpec("none", key=config.drivers.motor.key)))
