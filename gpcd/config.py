@@ -17,7 +17,7 @@ from typing import Any
 
 import yaml
 
-from gpcd.configreader import ConfigError, Section
+from gpcd.configreader import ConfigError, Section, load_yaml
 from gpcd.model import PlantParams
 
 DEFAULT_CONFIG = "sim.yaml"
@@ -441,7 +441,7 @@ def from_mapping(data: Any, source: str) -> Config:
 def parse(text: str, source: str) -> Config:
     """Parse YAML text; a syntax error is named by its line."""
     try:
-        data = yaml.safe_load(text)
+        data = load_yaml(text)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         problem = getattr(exc, "problem", None) or "invalid YAML"

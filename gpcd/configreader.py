@@ -8,10 +8,33 @@ asked for (a typo such as ``controler``). Errors name the file and the dotted ke
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any, TypeVar
 
+import yaml
+
 T = TypeVar("T")
+
+
+class _Loader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that also reads ``1e-3`` and ``2.5e3`` as floats.
+
+    PyYAML follows YAML 1.1, where a float needs a dot and a signed exponent, so ``period_s: 1e-3``
+    would arrive as the string '1e-3' and be refused as "not a number".
+    """
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?[0-9][0-9_]*(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def load_yaml(text: str) -> Any:
+    """``yaml.safe_load`` with exponent-only floats (:class:`_Loader`)."""
+    return yaml.load(text, Loader=_Loader)  # safe: _Loader is a SafeLoader
 
 
 class ConfigError(ValueError):

@@ -221,3 +221,15 @@ def test_arming_defaults_to_manual_unless_all_drivers_are_sim(real_kind: str) ->
     assert rig.safety.arming == "manual"
     assert parse("drivers: {motor: {kind: none}}\n", "<dry>").safety.arming == "auto"
     assert parse("safety: {arming: manual}\n", "<sim>").safety.arming == "manual"
+
+
+def test_exponent_notation_is_a_number(cli: Cli, write_config: Callable[..., Path]) -> None:
+    """``period_s: 1e-3`` (SI units invite it) is 1 ms, not the string '1e-3'."""
+    import json
+
+    path = write_config("controller: {period_s: 1e-3, horizon: 4e2}\n")
+    r = cli(["gain", "--config", path])
+    assert r.status == 2 and "controller.horizon: must be an integer, not 400.0" in r.err
+    path = write_config("controller: {period_s: 1e-3, horizon: 400}\n")
+    g = json.loads(cli(["gain", "--config", path, "--json"]).out)
+    assert (g["period_s"], g["horizon"]) == (0.001, 400)

@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from gpcd.configreader import ConfigError, Section
+from gpcd.configreader import ConfigError, Section, load_yaml
 
 
 def section(data: Any, prefix: str = "top") -> Section:
@@ -103,3 +103,18 @@ def test_finish_names_the_first_unread_key() -> None:
 
 def test_non_string_keys_are_refused() -> None:
     refused(lambda: section({1: "x"}), "top.1", "strings")
+
+
+@pytest.mark.parametrize(("text", "value"), [
+    ("1e-3", 0.001), ("2.5e3", 2500.0), ("-4E+2", -400.0), ("1.0e-3", 0.001), ("10", 10),
+    (".5", 0.5), ("1_000", 1000),
+])
+def test_load_yaml_reads_exponent_floats(text: str, value: float) -> None:
+    """YAML 1.1 (PyYAML) would read 1e-3 as a string; the config loader reads a number."""
+    got = load_yaml(f"x: {text}\n")["x"]
+    assert got == value and type(got) is type(value)
+
+
+@pytest.mark.parametrize("text", ["1e", "e3", "1.2.3e4", "'1e-3'"])
+def test_load_yaml_leaves_other_text_alone(text: str) -> None:
+    assert isinstance(load_yaml(f"x: {text}\n")["x"], str)
