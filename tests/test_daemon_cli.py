@@ -225,6 +225,9 @@ def test_detach_returns_once_running(tmp_path: Path) -> None:
     finally:
         assert gpcd("stop", "--config", str(cfg)).returncode == 0
     assert not (tmp_path / "run" / "gpcd.pid").exists()
+    events = [json.loads(line)["event"]
+              for line in (tmp_path / "run" / "gpcd.log").read_text().splitlines()]
+    assert events[0] == "starting" and events[-1] == "stopped"
 
 
 def test_zero_writes_the_motor_without_a_daemon(tmp_path: Path) -> None:

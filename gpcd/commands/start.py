@@ -6,7 +6,7 @@ import argparse
 import os
 import sys
 
-from gpcd import daemon, logs
+from gpcd import daemon, logs, paths
 from gpcd.cli import RuntimeFailure, add_common, config_of, positive_float
 from gpcd.config import Config
 from gpcd.pidfile import AlreadyRunning
@@ -51,9 +51,13 @@ def _detach(config: Config, options: daemon.Options) -> int:
     os.setsid()
     if os.fork() > 0:
         os._exit(0)
-    devnull = os.open(os.devnull, os.O_RDWR)
-    for fd in (0, 1, 2):
-        os.dup2(devnull, fd)
+    # stdin from /dev/null; the events, as JSON lines, to gpcd.log in the runtime directory
+    runtime = paths.runtime_dir(config.runtime)
+    runtime.mkdir(parents=True, exist_ok=True)
+    os.dup2(os.open(os.devnull, os.O_RDONLY), 0)
+    log_fd = os.open(runtime / "gpcd.log", os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o640)
+    os.dup2(log_fd, 1)
+    os.dup2(log_fd, 2)
     logs.configure(sys.stdout, json_lines=True)
 
     def ready() -> None:
