@@ -21,7 +21,8 @@ from gpcd.gpc import UnstableGainError
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_FAULT = 0, 1, 2, 3
 
-COMMANDS = ("gain", "simulate", "plot", "start", "control", "zero", "bench", "emulate")
+COMMANDS = ("gain", "simulate", "plot", "start", "control", "zero", "bench", "emulate",
+            "calibrate", "sweep")
 """Modules of :mod:`gpcd.commands`, each with ``register(subparsers)``."""
 
 

@@ -1,0 +1,108 @@
+"""``gpcd sweep --x NAME=A:B:N --y NAME=A:B:N``: a robustness map of the config, each grid point
+a full nonlinear simulation (:mod:`gpcd.sweep`), on all cores or on a Dask cluster."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from importlib import resources
+from pathlib import Path
+
+from gpcd import sweep
+from gpcd.cli import (
+    EXIT_OK,
+    RuntimeFailure,
+    UsageError,
+    add_common,
+    config_of,
+    positive_float,
+    print_json,
+)
+from gpcd.config import DEFAULT_CONFIG
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    names = ", ".join(sweep.PARAMETERS)
+    p = sub.add_parser("sweep", help="robustness map over two parameters",
+                       description=f"Parameters: {names}.")
+    add_common(p)
+    p.add_argument("--x", required=True, metavar="NAME=A:B:N", help="first axis (columns)")
+    p.add_argument("--y", required=True, metavar="NAME=A:B:N", help="second axis (rows)")
+    p.add_argument("--duration", type=positive_float, default=5.0, metavar="S",
+                   help="simulated seconds per point (default 5)")
+    p.add_argument("--workers", type=int, metavar="N", help="processes (default: all cores)")
+    p.add_argument("--dask", metavar="ADDRESS",
+                   help="run on a Dask distributed scheduler (needs the dask extra)")
+    p.add_argument("--out", metavar="CSV", help="write every point")
+    p.add_argument("--png", metavar="PNG", help="write the heat map (needs the plot extra)")
+    p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
+    p.set_defaults(func=main)
+
+
+def _progress(start: float) -> object:
+    def show(done: int, total: int) -> None:
+        rate = done / max(time.perf_counter() - start, 1e-9)
+        sys.stderr.write(f"\rsweep {done}/{total} points, {rate:.1f}/s")
+        if done == total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+    return show
+
+
+def main(args: argparse.Namespace) -> int:
+    config = config_of(args)  # checked here, so a bad file is one line before any worker starts
+    if args.config is None:
+        text = resources.files("gpcd.configs").joinpath(DEFAULT_CONFIG).read_text("utf-8")
+    else:
+        text = Path(args.config).read_text("utf-8")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError("gpcd sweep: --workers must be >= 1")
+    try:
+        x, y = sweep.parse_axis(args.x), sweep.parse_axis(args.y)
+    except sweep.SweepError as exc:
+        raise UsageError(f"gpcd sweep: {exc}") from None
+    progress = None if args.quiet else _progress(time.perf_counter())
+    client = None
+    executor = None
+    if args.dask:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise RuntimeFailure("gpcd sweep --dask needs dask: pip install 'dask[distributed]'"
+                                 ) from None
+        try:
+            client = Client(args.dask, timeout=10)
+        except OSError as exc:
+            raise RuntimeFailure(f"gpcd sweep: no Dask scheduler at {args.dask}: {exc}") from None
+        executor = client.get_executor()
+    try:
+        result = sweep.run_sweep(text, config.source, x, y, args.duration, executor=executor,
+                                 workers=args.workers, progress=progress)  # type: ignore[arg-type]
+    except sweep.SweepError as exc:
+        raise UsageError(f"gpcd sweep: {exc}") from None
+    finally:
+        if client is not None:
+            client.close()
+    if args.out:
+        result.write_csv(args.out)
+    if args.png:
+        try:
+            title = f"{config.controller.kind} ({Path(config.source).name})"
+            sweep.plot_maps([result], [title], args.png)
+        except ImportError:
+            raise RuntimeFailure("gpcd sweep --png needs matplotlib: pip install 'gpcd[plot]'"
+                                 ) from None
+    summary = result.summary()
+    if args.json:
+        print_json(summary)
+        return EXIT_OK
+    print(f"{summary['stable_points']}/{summary['points']} points stable "
+          f"({x.name} x {y.name}, {args.duration:g} s each)")
+    if summary["static_bound_deg"] is not None:
+        print(f"static bound asin(tau_max / ml g) = {summary['static_bound_deg']:.2f} deg")
+    for row in summary["by_y"]:
+        rng = row[f"{x.name}_range"]
+        where = "none" if rng is None else f"{rng[0]:g} .. {rng[1]:g}"
+        print(f"  {y.name} = {row[y.name]:<10g} stable {x.name}: {where}")
+    return EXIT_OK

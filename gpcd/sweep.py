@@ -1,0 +1,319 @@
+"""Robustness maps (``gpcd sweep``): a grid over two parameters, a full nonlinear simulation each.
+
+Every point is :func:`gpcd.simulate.run` on the base config with the two parameters set — and, for
+``initial_tilt_deg``, the engage window widened to the tilt, since a start outside it would never
+engage. Points run in parallel through any :class:`concurrent.futures.Executor`: a
+:class:`~concurrent.futures.ProcessPoolExecutor` on all cores by default, or a Dask distributed
+client's ``get_executor()`` for a cluster. The config travels as its YAML text (small, and parsed
+the same way everywhere); each point's noise seed is derived from ``sim.seed`` and the point's
+index alone, so a sweep reproduces exactly whatever the executor, the worker count or the order.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, ProcessPoolExecutor
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gpcd.config import Config, parse
+from gpcd.gpc import UnstableGainError
+
+PARAMETERS: dict[str, str] = {
+    "inertia_error": "ΔI of eq (14) in the plant, a fraction (sim.inertia_error)",
+    "initial_tilt_deg": "the starting tilt [deg] (sim.initial_tilt_deg; engage window widened)",
+    "torque_limit_nm": "the torque limit [N m] (motor.voltage_limit; the sim drive's current too)",
+    "period_s": "the sampling period T [s] (controller.period_s)",
+    "horizon": "N = Np = Nu (controller.horizon, rounded to an integer)",
+    "lambda": "the control-increment weight λ (controller.lambda)",
+    "bias_deg": "the sim inclinometer's mounting bias [deg] (realistic sensors)",
+}
+"""The parameters a sweep can vary, with what each sets."""
+
+GAIN_REFUSED = "gain refused"
+
+
+class SweepError(ValueError):
+    """A sweep specification a user can fix (an unknown parameter, a bad grid)."""
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One swept parameter and its grid values."""
+
+    name: str
+    values: tuple[float, ...]
+
+
+def parse_axis(text: str) -> Axis:
+    """``NAME=START:STOP:COUNT`` (inclusive, evenly spaced) or ``NAME=V1,V2,…``."""
+    name, sep, spec = text.partition("=")
+    name = name.strip()
+    if not sep or name not in PARAMETERS:
+        raise SweepError(f"{text!r}: want NAME=START:STOP:COUNT or NAME=V1,V2,..., NAME one of "
+                         f"{', '.join(PARAMETERS)}")
+    try:
+        if ":" in spec:
+            start, stop, count = spec.split(":")
+            n = int(count)
+            if n < 1:
+                raise ValueError
+            values = tuple(float(v) for v in np.linspace(float(start), float(stop), n))
+        else:
+            values = tuple(float(v) for v in spec.split(","))
+    except ValueError:
+        raise SweepError(f"{text!r}: bad grid {spec!r}") from None
+    if not values or not all(math.isfinite(v) for v in values):
+        raise SweepError(f"{text!r}: the grid must be finite numbers")
+    return Axis(name, values)
+
+
+def apply(config: Config, name: str, value: float) -> Config:
+    """``config`` with parameter ``name`` set to ``value`` (see :data:`PARAMETERS`)."""
+    if name == "inertia_error":
+        return replace(config, sim=replace(config.sim, inertia_error=value))
+    if name == "initial_tilt_deg":
+        s = config.safety
+        engage = max(s.engage_tilt_deg, abs(value) + 1.0)
+        max_tilt = min(90.0, max(s.max_tilt_deg, engage + 5.0))
+        return replace(config, sim=replace(config.sim, initial_tilt_deg=value),
+                       safety=replace(s, engage_tilt_deg=engage, max_tilt_deg=max_tilt))
+    if name == "torque_limit_nm":
+        m = config.motor
+        drive = config.sim.sensor_model.drive
+        drive = replace(drive, current_limit_a=value / drive.torque_constant_nm_per_a)
+        model = replace(config.sim.sensor_model, drive=drive)
+        return replace(config, motor=replace(m, voltage_limit=value / m.torque_per_volt),
+                       sim=replace(config.sim, sensor_model=model))
+    if name == "period_s":
+        return replace(config, controller=replace(config.controller, period_s=value))
+    if name == "horizon":
+        return replace(config, controller=replace(config.controller, horizon=max(1, round(value))))
+    if name == "lambda":
+        return replace(config, controller=replace(config.controller, lambda_=value))
+    if name == "bias_deg":
+        model = config.sim.sensor_model
+        incl = replace(model.inclinometer, bias_deg=value)
+        return replace(config, sim=replace(config.sim,
+                                           sensor_model=replace(model, inclinometer=incl)))
+    raise SweepError(f"unknown sweep parameter {name!r}")
+
+
+def point_seed(seed: int, index: int) -> int:
+    """The noise seed of point ``index``: from the sweep's seed and the index only."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
+@dataclass(frozen=True)
+class Point:
+    """One simulated grid point; the result fields follow ``gpcd simulate --json``."""
+
+    index: int
+    x: float
+    y: float
+    seed: int
+    stable: bool
+    fault: str | None
+    settling_time_s: float | None
+    final_tilt_deg: float
+    peak_torque_nm: float
+    peak_wheel_speed_rad_s: float
+
+
+def simulate_point(base: Config, x_name: str, y_name: str, duration_s: float, index: int,
+                   x: float, y: float) -> Point:
+    """Run one point; a gain that the design refuses is an unstable point, not an error."""
+    from gpcd import simulate
+
+    config = apply(apply(base, x_name, x), y_name, y)
+    seed = point_seed(base.sim.seed, index)
+    config = replace(config, sim=replace(config.sim, seed=seed))
+    try:
+        s = simulate.run(config, duration_s).summary
+    except UnstableGainError:
+        return Point(index, x, y, seed, False, GAIN_REFUSED, None, math.nan, math.nan, math.nan)
+    return Point(index, x, y, seed, s.stable, s.fault, s.settling_time_s, s.final_tilt_deg,
+                 s.peak_torque_nm, s.peak_wheel_speed_rad_s)
+
+
+_PARSED: dict[tuple[str, str], Config] = {}
+
+
+def run_chunk(text: str, source: str, x_name: str, y_name: str, duration_s: float,
+              items: Sequence[tuple[int, float, float]]) -> list[Point]:
+    """Run a chunk of points in a worker; the parsed config is kept per process."""
+    key = (text, source)
+    base = _PARSED.get(key)
+    if base is None:
+        base = _PARSED[key] = parse(text, source)
+    return [simulate_point(base, x_name, y_name, duration_s, i, x, y) for i, x, y in items]
+
+
+@dataclass
+class SweepResult:
+    """The grid (row-major: index = iy · len(x) + ix) and its points."""
+
+    x: Axis
+    y: Axis
+    points: list[Point]
+    duration_s: float
+    static_bound_deg: float | None
+    """asin(τ_max / m̄l g) when the torque limit is not swept: no law recovers beyond it."""
+    gravity_torque_nm: float
+    """m̄l g [N m] of the nominal plant, for the bound against a swept torque limit."""
+
+    def stable_grid(self) -> np.ndarray:
+        """(len(y), len(x)) booleans."""
+        return np.array([p.stable for p in self.points]).reshape(len(self.y.values),
+                                                                 len(self.x.values))
+
+    def write_csv(self, path: str | Path) -> None:
+        names = [f.name for f in fields(Point)]
+        with open(path, "w", newline="", encoding="ascii") as f:
+            w = csv.writer(f)
+            w.writerow([self.x.name if n == "x" else self.y.name if n == "y" else n
+                        for n in names])
+            for p in self.points:
+                w.writerow(["" if v is None else f"{v:.9g}" if isinstance(v, float) else v
+                            for v in asdict(p).values()])
+
+    def summary(self) -> dict[str, Any]:
+        """The stable region: counts, its bounding box, and per y value the stable x range."""
+        grid = self.stable_grid()
+        xs, ys = np.array(self.x.values), np.array(self.y.values)
+        rows = []
+        for iy, yv in enumerate(ys):
+            stable_x = xs[grid[iy]]
+            rows.append({self.y.name: float(yv), "stable_points": int(stable_x.size),
+                         f"{self.x.name}_range": None if stable_x.size == 0 else
+                         [float(stable_x.min()), float(stable_x.max())]})
+        iy, ix = np.nonzero(grid)
+        box = None if ix.size == 0 else {
+            self.x.name: [float(xs[ix].min()), float(xs[ix].max())],
+            self.y.name: [float(ys[iy].min()), float(ys[iy].max())]}
+        return {"x": {"name": self.x.name, "values": list(self.x.values)},
+                "y": {"name": self.y.name, "values": list(self.y.values)},
+                "duration_s": self.duration_s, "points": len(self.points),
+                "stable_points": int(grid.sum()), "stable_fraction": float(grid.mean()),
+                "stable_box": box, "by_y": rows, "static_bound_deg": self.static_bound_deg}
+
+
+def static_bound_deg(config: Config) -> float:
+    """asin(τ_max / m̄l g) [deg]: beyond this tilt gravity outweighs the wheel at any speed."""
+    limit = config.motor.torque_limit_nm
+    if config.sim.sensors == "realistic":
+        limit = min(limit, config.sim.sensor_model.drive.torque_limit_nm)
+    ratio = limit / (config.plant.ml * config.plant.g)
+    return 90.0 if ratio >= 1.0 else math.degrees(math.asin(ratio))
+
+
+def run_sweep(text: str, source: str, x: Axis, y: Axis, duration_s: float, *,
+              executor: Executor | None = None, workers: int | None = None,
+              progress: Callable[[int, int], None] | None = None,
+              chunks_per_worker: int = 8) -> SweepResult:
+    """Simulate every point of the x × y grid of the config ``text`` (from ``source``).
+
+    ``executor``: any concurrent.futures executor (not shut down here); by default a process
+    pool of ``workers`` (all cores). ``progress(done, total)`` is called as points finish.
+    """
+    base = parse(text, source)
+    for axis in (x, y):
+        if axis.name not in PARAMETERS:
+            raise SweepError(f"unknown sweep parameter {axis.name!r}")
+    if x.name == y.name:
+        raise SweepError("the two swept parameters must differ")
+    items = [(iy * len(x.values) + ix, xv, yv)
+             for iy, yv in enumerate(y.values) for ix, xv in enumerate(x.values)]
+    n_workers = workers or os.cpu_count() or 1
+    # Small chunks balance the load (a fall ends a point early) without a task per point.
+    size = max(1, math.ceil(len(items) / (n_workers * chunks_per_worker)))
+    chunks = [items[i:i + size] for i in range(0, len(items), size)]
+    own = executor is None
+    pool: Executor = ProcessPoolExecutor(max_workers=n_workers) if own else executor  # type: ignore[assignment]
+    points: list[Point | None] = [None] * len(items)
+    done = 0
+    try:
+        from concurrent.futures import as_completed
+
+        futures = [pool.submit(run_chunk, text, source, x.name, y.name, duration_s, chunk)
+                   for chunk in chunks]
+        for future in as_completed(futures):
+            for p in future.result():
+                points[p.index] = p
+                done += 1
+            if progress is not None:
+                progress(done, len(items))
+    finally:
+        if own:
+            pool.shutdown(cancel_futures=True)
+    bound = None if "torque_limit_nm" in (x.name, y.name) else static_bound_deg(base)
+    return SweepResult(x, y, [p for p in points if p is not None], duration_s, bound,
+                       base.plant.ml * base.plant.g)
+
+
+def plot_maps(results: Sequence[SweepResult], titles: Sequence[str], path: str | Path,
+              suptitle: str | None = None) -> None:
+    """Heat maps side by side (settling time where stable, grey where not), with the static
+    bound asin(τ_max / m̄l g) drawn on a tilt axis. Needs the ``plot`` extra (matplotlib)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(results), figsize=(5.2 * len(results), 4.4), squeeze=False,
+                             constrained_layout=True)
+    image = None
+    for ax, r, title in zip(axes[0], results, titles):
+        xs, ys = np.array(r.x.values), np.array(r.y.values)
+        settle = np.array([p.settling_time_s if p.stable and p.settling_time_s is not None
+                           else np.nan for p in r.points]).reshape(len(ys), len(xs))
+        ax.pcolormesh(_edges(xs), _edges(ys), np.where(r.stable_grid(), np.nan, 1.0),
+                      cmap="Greys", vmin=0.0, vmax=2.5, shading="flat")
+        image = ax.pcolormesh(_edges(xs), _edges(ys), settle, cmap="viridis", shading="flat",
+                              vmin=0.0, vmax=r.duration_s)
+        _bound(ax, r)
+        ax.set_xlim(_edges(xs)[[0, -1]])
+        ax.set_ylim(_edges(ys)[[0, -1]])
+        ax.set_xlabel(r.x.name)
+        ax.set_ylabel(r.y.name)
+        ax.set_title(f"{title}: {int(r.stable_grid().sum())}/{len(r.points)} stable")
+    if image is not None:
+        fig.colorbar(image, ax=list(axes[0]), label="settling time [s] (grey: not stable)")
+    if suptitle:
+        fig.suptitle(suptitle)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _edges(values: np.ndarray) -> np.ndarray:
+    if values.size == 1:
+        return np.array([values[0] - 0.5, values[0] + 0.5])
+    mid = 0.5 * (values[1:] + values[:-1])
+    return np.concatenate([[2 * values[0] - mid[0]], mid, [2 * values[-1] - mid[-1]]])
+
+
+def _bound(ax: Any, r: SweepResult) -> None:
+    """The static bound on the tilt axis: a line, or a curve against the torque limit."""
+    names = (r.x.name, r.y.name)
+    if "initial_tilt_deg" not in names:
+        return
+    tilt_is_x = r.x.name == "initial_tilt_deg"
+    other = r.y if tilt_is_x else r.x
+    if other.name == "torque_limit_nm":
+        tau = np.linspace(min(other.values), max(other.values), 200)
+        bound = np.degrees(np.arcsin(np.clip(tau / r.gravity_torque_nm, -1.0, 1.0)))
+        for sign in (1.0, -1.0):
+            xy = (sign * bound, tau) if tilt_is_x else (tau, sign * bound)
+            ax.plot(*xy, "r--", lw=1.2, label="asin(τ/m̄l g)" if sign > 0 else None)
+    elif r.static_bound_deg is not None:
+        for sign in (1.0, -1.0):
+            line = ax.axvline if tilt_is_x else ax.axhline
+            line(sign * r.static_bound_deg, color="r", ls="--", lw=1.2,
+                 label=f"asin(τ/m̄l g) = {r.static_bound_deg:.1f}°" if sign > 0 else None)
+    ax.legend(loc="lower right", fontsize=8)
