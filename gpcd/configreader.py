@@ -21,8 +21,22 @@ class _Loader(yaml.SafeLoader):
     """``yaml.SafeLoader`` that also reads ``1e-3`` and ``2.5e3`` as floats.
 
     PyYAML follows YAML 1.1, where a float needs a dot and a signed exponent, so ``period_s: 1e-3``
-    would arrive as the string '1e-3' and be refused as "not a number".
+    would arrive as the string '1e-3' and be refused as "not a number". A key written twice in
+    one mapping is refused by its line: PyYAML would silently keep the last one.
     """
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: set[str] = set()
+        for key_node, _ in node.value:
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                continue  # "<<: *anchor" is flattened by the base class
+            key = self.construct_object(key_node, deep=True)
+            if isinstance(key, str):  # other keys are refused later, by Section
+                if key in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"duplicate key {key!r}", key_node.start_mark)
+                seen.add(key)
+        return super().construct_mapping(node, deep=deep)
 
 
 _Loader.add_implicit_resolver(

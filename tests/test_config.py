@@ -138,6 +138,7 @@ def test_the_error_carries_file_key_and_reason() -> None:
     ("controller:\n  horizon: [1, 2\n", "line 3"),
     ("controller:\n  horizon: 3\n lambda: 2\n", "line 3"),
     ("plant: {m1: 1\n", "line 2"),
+    ("controller:\n  horizon: 40\nplant: {}\ncontroller:\n  horizon: 4\n", "line 4"),
 ])
 def test_yaml_syntax_error_names_the_line(text: str, line: str, cli: Cli,
                                           write_config: Callable[..., Path]) -> None:

@@ -7,6 +7,7 @@ import math
 from typing import Any
 
 import pytest
+import yaml
 
 from gpcd.configreader import ConfigError, Section, load_yaml
 
@@ -118,3 +119,13 @@ def test_load_yaml_reads_exponent_floats(text: str, value: float) -> None:
 @pytest.mark.parametrize("text", ["1e", "e3", "1.2.3e4", "'1e-3'"])
 def test_load_yaml_leaves_other_text_alone(text: str) -> None:
     assert isinstance(load_yaml(f"x: {text}\n")["x"], str)
+
+
+def test_load_yaml_refuses_a_key_written_twice() -> None:
+    """PyYAML keeps the last of two equal keys; the config loader names the second one's line."""
+    with pytest.raises(yaml.YAMLError) as info:
+        load_yaml("plant:\n  m1: 1\n  m2: 2\n  m1: 3\n")
+    assert "duplicate key 'm1'" in str(info.value)
+    assert info.value.problem_mark.line + 1 == 4  # type: ignore[attr-defined]
+    assert load_yaml("a: &x {m1: 1}\nb:\n  <<: *x\n  m2: 2\n")["b"] == {"m1": 1, "m2": 2}
+    assert load_yaml("a: {m1: 1}\nb: {m1: 2}\n") == {"a": {"m1": 1}, "b": {"m1": 2}}
