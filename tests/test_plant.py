@@ -109,7 +109,12 @@ def test_sub_steps_are_equal_and_bounded() -> None:
         b.advance(0.001)
     np.testing.assert_allclose([a.theta1, a.theta2_dot], [b.theta1, b.theta2_dot], rtol=1e-13)
     seen: list[float] = []
-    plant = Plant(P, external_torque=lambda t: seen.append(t) or 0.0)
+
+    def record(t: float) -> float:
+        seen.append(t)
+        return 0.0
+
+    plant = Plant(P, external_torque=record)
     plant.advance(0.0025)
     starts = sorted(set(seen))
     assert starts == pytest.approx([0.0, 0.0025 / 6, 0.0025 / 3, 0.0025 / 2, 0.0025 * 2 / 3,
