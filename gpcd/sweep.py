@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from gpcd.config import Config, parse
+from gpcd.configreader import ConfigError
 from gpcd.gpc import UnstableGainError
 
 PARAMETERS: dict[str, str] = {
@@ -136,7 +137,8 @@ def simulate_point(base: Config, x_name: str, y_name: str, duration_s: float, in
     config = replace(config, sim=replace(config.sim, seed=seed))
     try:
         s = simulate.run(config, duration_s).summary
-    except UnstableGainError:
+    except (UnstableGainError, ConfigError):
+        # gain_for names a refused gain as a ConfigError of the config; here it is a result.
         return Point(index, x, y, seed, False, GAIN_REFUSED, None, math.nan, math.nan, math.nan)
     return Point(index, x, y, seed, s.stable, s.fault, s.settling_time_s, s.final_tilt_deg,
                  s.peak_torque_nm, s.peak_wheel_speed_rad_s)
