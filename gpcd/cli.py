@@ -22,7 +22,7 @@ from gpcd.gpc import UnstableGainError
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_FAULT = 0, 1, 2, 3
 
 COMMANDS = ("gain", "simulate", "plot", "start", "control", "zero", "bench", "emulate",
-            "calibrate", "sweep")
+            "calibrate", "sweep", "probe", "jog")
 """Modules of :mod:`gpcd.commands`, each with ``register(subparsers)``."""
 
 

@@ -1,0 +1,267 @@
+"""``gpcd jog``: a small torque pulse, the pendulum held, to check the encoder's and the motor's
+sign against the model.
+
+The model (DESIGN.md errata): with the body held, the wheel accelerates relative to the body at
+θ̈2 = C2 / i2, in the direction of the torque; and the body, held lightly (a hand, a soft stop),
+reacts against it: a positive C2 pushes it towards negative θ1. So the wheel's response checks
+the product motor.sign × encoder.sign, and the body's reaction on the inclinometer (whose sign
+``gpcd probe`` checked) tells the motor's sign by itself. The pulse is +T for ``--pulse-s``, then
+−T as long to bring the wheel back to rest, then zero; zero on every way out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from drivers.base import DriverContext, Inclinometer, MotorOutput, WheelEncoder
+from drivers.registry import build
+from gpcd.cli import (
+    EXIT_FAILURE,
+    EXIT_OK,
+    RuntimeFailure,
+    UsageError,
+    add_common,
+    config_of,
+    positive_float,
+    print_json,
+)
+from gpcd.config import Config
+
+BASELINE_S = 0.3
+REST_S = 0.2
+MIN_RESPONSE = 0.2
+"""Below this fraction of the model's wheel acceleration the wheel "did not respond"."""
+MIN_DEFLECTION_DEG = 0.02
+"""The smallest body reaction read as a sign (beside three times the baseline's deviation)."""
+
+
+@dataclass
+class Recording:
+    """Samples of one jog: times [s] from its start, angles [rad]; phase boundaries [s]."""
+
+    torque_nm: float
+    pulse_s: float
+    body_t: list[float] = field(default_factory=list)
+    body: list[float] = field(default_factory=list)
+    wheel_t: list[float] = field(default_factory=list)
+    wheel: list[float] = field(default_factory=list)
+    fault: str | None = None
+
+    @property
+    def pulse_start_s(self) -> float:
+        return BASELINE_S
+
+    @property
+    def pulse_end_s(self) -> float:
+        return BASELINE_S + self.pulse_s
+
+
+def run_jog(inclinometer: Inclinometer, encoder: WheelEncoder, motor: MotorOutput,
+            clock: Callable[[], int], wait_until: Callable[[int], None], *, torque_nm: float,
+            pulse_s: float, period_s: float, max_wheel_speed_rad_s: float) -> Recording:
+    """Drive the pulse and record both sensors at ``period_s``; zero torque at the end, or at
+    the first fault, silent sensor (0.2 s) or wheel faster than ``max_wheel_speed_rad_s``."""
+    rec = Recording(torque_nm, pulse_s)
+    period_ns = round(period_s * 1e9)
+    start = clock()
+    total_s = BASELINE_S + 2 * pulse_s + REST_S
+    deadline = start
+    last_wheel: tuple[float, float] | None = None
+    try:
+        while True:
+            t = (deadline - start) * 1e-9
+            if t > total_s:
+                break
+            wait_until(deadline)
+            if t < rec.pulse_start_s or t >= rec.pulse_end_s + pulse_s:
+                command = 0.0
+            elif t < rec.pulse_end_s:
+                command = torque_nm
+            else:
+                command = -torque_nm
+            s1, s2 = inclinometer.poll(), encoder.poll()
+            now = (clock() - start) * 1e-9
+            if s1 is not None:
+                rec.body_t.append((s1.stamp_ns - start) * 1e-9)
+                rec.body.append(s1.value)
+            if s2 is not None:
+                wt, w = (s2.stamp_ns - start) * 1e-9, s2.value
+                if last_wheel is not None and wt > last_wheel[0] and \
+                        abs(w - last_wheel[1]) / (wt - last_wheel[0]) > max_wheel_speed_rad_s:
+                    rec.fault = f"wheel faster than {max_wheel_speed_rad_s:g} rad/s"
+                last_wheel = (wt, w)
+                rec.wheel_t.append(wt)
+                rec.wheel.append(w)
+            rec.fault = (rec.fault or inclinometer.fault_reason or encoder.fault_reason
+                         or motor.fault_reason)
+            for name, times in (("inclinometer", rec.body_t), ("encoder", rec.wheel_t)):
+                if now - (times[-1] if times else 0.0) > 0.2:
+                    rec.fault = rec.fault or f"{name} silent for 0.2 s"
+            if rec.fault is not None:
+                break
+            motor.write(command)
+            deadline += period_ns
+    finally:
+        motor.zero()
+    return rec
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What a jog shows: the signs to keep or flip ("ok", "flip", "unknown") and why."""
+
+    wheel_accel_rad_s2: float
+    expected_accel_rad_s2: float
+    accel_ratio: float
+    body_deflection_deg: float | None
+    encoder_sign: str
+    motor_sign: str
+    advice: tuple[str, ...]
+
+    @property
+    def ok(self) -> bool:
+        return self.encoder_sign == "ok" and self.motor_sign == "ok"
+
+
+def assess(rec: Recording, i2: float) -> Verdict:
+    """Compare the recording with the model: θ̈2 = C2 / i2 with the body held, the body's
+    reaction against C2. ``i2`` is the wheel's inertia [kg m²]."""
+    expected = rec.torque_nm / i2
+    t = np.asarray(rec.wheel_t)
+    w = np.asarray(rec.wheel)
+    window = (t >= rec.pulse_start_s + 0.02) & (t <= rec.pulse_end_s)
+    if np.count_nonzero(window) < 5:
+        raise RuntimeFailure("jog: too few encoder samples during the pulse to fit")
+    accel = 2.0 * float(np.polyfit(t[window] - rec.pulse_start_s, w[window], 2)[0])
+    ratio = accel / expected
+    bt = np.asarray(rec.body_t)
+    b = np.asarray(rec.body)
+    base = b[bt < rec.pulse_start_s]
+    held = b[(bt >= rec.pulse_start_s + rec.pulse_s / 2) & (bt < rec.pulse_end_s)]
+    deflection: float | None = None
+    body_known = False
+    if base.size >= 3 and held.size >= 3:
+        deflection = math.degrees(float(held.mean() - base.mean()))
+        noise = 3.0 * math.degrees(float(base.std()))
+        body_known = abs(deflection) > max(noise, MIN_DEFLECTION_DEG)
+    advice: list[str] = []
+    if abs(ratio) < MIN_RESPONSE:
+        advice.append(f"the wheel hardly moved ({ratio:.2f} of the model's acceleration): is "
+                      "the drive enabled, and motor.torque_per_volt right?")
+        return Verdict(accel, expected, ratio, deflection, "unknown", "unknown", tuple(advice))
+    wheel_with_torque = ratio > 0
+    if body_known:
+        assert deflection is not None
+        motor_ok = deflection * rec.torque_nm < 0
+        encoder_ok = wheel_with_torque == motor_ok
+        motor_sign, encoder_sign = ("ok" if motor_ok else "flip"), ("ok" if encoder_ok else "flip")
+    elif wheel_with_torque:
+        motor_sign = encoder_sign = "unknown"
+        advice.append("the wheel accelerated with the command, so motor.sign and encoder.sign "
+                      "agree; the body did not react enough to tell whether both are right: "
+                      "hold it more lightly, or use a larger --torque-nm")
+    else:
+        motor_sign = encoder_sign = "unknown"
+        advice.append("the wheel accelerated against the command: flip one of motor.sign and "
+                      "encoder.sign. Which: in gpcd probe, turn the wheel by hand in its "
+                      "positive direction; if theta2 rises, flip motor.sign, else encoder.sign")
+    if motor_sign == "flip":
+        advice.append("flip motor.sign: the body reacted with the torque, not against it")
+    if encoder_sign == "flip":
+        advice.append("flip drivers.encoder.sign: the wheel turned against its reading")
+    magnitude = abs(ratio)
+    if not 0.5 <= magnitude <= 2.0:
+        advice.append(f"the wheel's acceleration is {magnitude:.2f} of the model's: check "
+                      "drivers.encoder.counts_per_rev, motor.torque_per_volt and plant.i2")
+    return Verdict(accel, expected, ratio, deflection, encoder_sign, motor_sign, tuple(advice))
+
+
+def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    p = sub.add_parser("jog", help="a small torque pulse, pendulum held, to check the encoder "
+                       "and motor signs")
+    add_common(p)
+    p.add_argument("--torque-nm", type=positive_float, default=0.05, metavar="NM",
+                   help="the pulse's torque (default 0.05 N m)")
+    p.add_argument("--pulse-s", type=positive_float, default=0.2, metavar="S",
+                   help="the pulse's length, and the braking pulse's (default 0.2 s)")
+    p.add_argument("--yes", action="store_true",
+                   help="the pendulum is held: do not ask")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    config = config_of(args)
+    limit = config.motor.torque_limit_nm
+    if args.torque_nm > 0.5 * limit:
+        raise UsageError(f"gpcd jog: --torque-nm {args.torque_nm:g} is above half the torque "
+                         f"limit ({limit:g} N m)")
+    if args.pulse_s > 2.0:
+        raise UsageError("gpcd jog: --pulse-s must be at most 2 s")
+    if not args.yes:
+        if not sys.stdin.isatty():
+            raise UsageError("gpcd jog: hold the pendulum, then confirm with --yes "
+                             "(stdin is not a terminal)")
+        input("Hold the pendulum (lightly, near upright) and press Enter; Ctrl-C aborts. ")
+    verdict = jog(config, args.torque_nm, args.pulse_s)
+    if args.json:
+        print_json({"torque_nm": args.torque_nm, "pulse_s": args.pulse_s, **asdict(verdict)})
+    else:
+        print(describe(verdict, args.torque_nm, args.pulse_s))
+    if not verdict.ok:
+        print(f"gpcd jog: encoder.sign {verdict.encoder_sign}, motor.sign "
+              f"{verdict.motor_sign}", file=sys.stderr)
+        return EXIT_FAILURE
+    return EXIT_OK
+
+
+def jog(config: Config, torque_nm: float, pulse_s: float) -> Verdict:
+    """Open the three drivers, run the pulse on the monotonic clock, assess it."""
+    ctx = DriverContext(config, time.monotonic_ns)
+    drivers: list[Any] = [build(config.drivers.spec(role), role, ctx)
+                          for role in ("inclinometer", "encoder", "motor")]
+    opened: list[Any] = []
+    try:
+        for d in drivers:
+            d.open()
+            opened.append(d)
+        inclinometer, encoder, motor = drivers
+        motor.zero()
+        rec = run_jog(inclinometer, encoder, motor, time.monotonic_ns, _sleep_until,
+                      torque_nm=torque_nm, pulse_s=pulse_s,
+                      period_s=config.controller.period_s,
+                      max_wheel_speed_rad_s=config.safety.max_wheel_speed_rad_s)
+    finally:
+        for d in reversed(opened):
+            d.close()
+    if rec.fault is not None:
+        raise RuntimeFailure(f"jog stopped at zero torque: {rec.fault}")
+    return assess(rec, config.plant.i2)
+
+
+def _sleep_until(deadline_ns: int) -> None:
+    wait = deadline_ns - time.monotonic_ns()
+    if wait > 0:
+        time.sleep(wait * 1e-9)
+
+
+def describe(v: Verdict, torque_nm: float, pulse_s: float) -> str:
+    body = "none seen" if v.body_deflection_deg is None else f"{v.body_deflection_deg:+.3f} deg"
+    lines = [
+        f"jog: {torque_nm:+.3f} N m for {pulse_s:.2f} s, then {-torque_nm:+.3f} N m to stop "
+        "the wheel",
+        f"  wheel acceleration {v.wheel_accel_rad_s2:+.1f} rad/s^2 (model "
+        f"{v.expected_accel_rad_s2:+.1f}: ratio {v.accel_ratio:+.2f})",
+        f"  body reaction      {body} (model: against the torque)",
+        f"  encoder.sign       {v.encoder_sign}",
+        f"  motor.sign         {v.motor_sign}",
+    ]
+    lines += [f"  - {a}" for a in v.advice]
+    return "\n".join(lines)
