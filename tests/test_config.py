@@ -253,3 +253,20 @@ def test_exponent_notation_is_a_number(cli: Cli, write_config: Callable[..., Pat
     path = write_config("controller: {period_s: 1e-3, horizon: 400}\n")
     g = json.loads(cli(["gain", "--config", path, "--json"]).out)
     assert (g["period_s"], g["horizon"]) == (0.001, 400)
+
+
+def test_runtime_safety_and_motor_values_are_read(write_config: Callable[..., Path]) -> None:
+    c = load(write_config(
+        "runtime:\n  realtime: {enabled: false, priority: 50, cpu: 1, lock_memory: false}\n"
+        "  runtime_dir: /run/x\n  telemetry: {path: /var/log/t.csv, max_bytes: 8192, keep: 2}\n"
+        "safety: {arming: manual, engage_tilt_deg: 5, max_tilt_deg: 10, max_overruns: 3}\n"
+        "motor: {torque_per_volt: 0.5, voltage_limit: 4, sign: -1}\n"))
+    rt = c.runtime
+    assert (rt.realtime.enabled, rt.realtime.priority, rt.realtime.cpu,
+            rt.realtime.lock_memory) == (False, 50, 1, False)
+    assert rt.runtime_dir == "/run/x"
+    assert (rt.telemetry.path, rt.telemetry.max_bytes, rt.telemetry.keep) == \
+        ("/var/log/t.csv", 8192, 2)
+    assert (c.safety.arming, c.safety.engage_tilt_deg, c.safety.max_tilt_deg,
+            c.safety.max_overruns) == ("manual", 5.0, 10.0, 3)
+    assert (c.motor.sign, c.motor.torque_limit_nm) == (-1, 2.0)
