@@ -1,0 +1,63 @@
+"""README robustness maps: the paper's GPC beside the LQR baseline, each point a nonlinear run.
+
+    python -m sim.robustness_maps [--points 20] [--duration 8] [--workers N]
+
+writes ``sim/figures/map-inertia-tilt.png`` (ΔI of eq 14 × initial tilt) and
+``sim/figures/map-torque-tilt.png`` (torque limit × initial tilt, with the static bound
+asin(τ_max / m̄l g)), and prints the stable counts. The same maps come one at a time from
+``gpcd sweep --x initial_tilt_deg=0:50:20 --y inertia_error=-0.5:1.5:20 --png map.png``, with
+``--config`` a file holding ``controller: {kind: lqr}`` for the baseline.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from gpcd.sweep import Axis, SweepResult, plot_maps, run_sweep
+
+FIGURES = Path(__file__).resolve().parent / "figures"
+CONTROLLERS = {"GPC (paper, N = 40)": "controller: {kind: gpc}\n",
+               "LQR baseline (same weights)": "controller: {kind: lqr}\n"}
+
+
+def _grid(name: str, lo: float, hi: float, n: int) -> Axis:
+    step = (hi - lo) / (n - 1) if n > 1 else 0.0
+    return Axis(name, tuple(round(lo + k * step, 6) for k in range(n)))
+
+
+def _maps(x: Axis, y: Axis, duration_s: float, workers: int | None) -> list[SweepResult]:
+    results = []
+    for title, text in CONTROLLERS.items():
+        def progress(done: int, total: int, title: str = title) -> None:
+            sys.stderr.write(f"\r{title}: {done}/{total}")
+            if done == total:
+                sys.stderr.write("\n")
+        results.append(run_sweep(text, "<robustness_maps>", x, y, duration_s, workers=workers,
+                                 progress=progress))
+    return results
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--points", type=int, default=20, help="grid points per axis (default 20)")
+    p.add_argument("--duration", type=float, default=8.0, help="seconds per point (default 8)")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    args = p.parse_args(argv)
+    FIGURES.mkdir(exist_ok=True)
+    n = args.points
+    tilt = _grid("initial_tilt_deg", 0.0, 50.0, n)
+    jobs = [("map-inertia-tilt.png", tilt, _grid("inertia_error", -0.5, 1.5, n)),
+            ("map-torque-tilt.png", tilt, _grid("torque_limit_nm", 0.25, 3.0, n))]
+    for name, x, y in jobs:
+        results = _maps(x, y, args.duration, args.workers)
+        plot_maps(results, list(CONTROLLERS), FIGURES / name,
+                  suptitle=f"{y.name} × {x.name}, ideal sensors, {args.duration:g} s per point")
+        for title, r in zip(CONTROLLERS, results):
+            print(f"{name}: {title}: {int(r.stable_grid().sum())}/{len(r.points)} stable")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
