@@ -12,9 +12,10 @@ process) behind the same kernel interfaces a real rig has:
 - or, in process, a CANopen drive on a python-can bus (:class:`CanDrive`) for ``kind: can``.
 
 The body starts held at the initial tilt, as by a hand, and is let go when the command first
-leaves zero (the controller engaged), or never with ``hold_deg``: a compliant hold (a spring and
-damper at that tilt) for ``gpcd jog``. Pushes are external torque pulses on the body. The wiring
-itself can be wrong (``motor_sign``, ``encoder_sign``), so that commissioning can be tested.
+leaves zero (the controller engaged), or never with ``hold_deg``: a compliant hold (a hand
+carrying the body's weight at that tilt, a spring and a damper) for ``gpcd jog``. Pushes are
+external torque pulses on the body. The wiring itself can be wrong (``motor_sign``,
+``encoder_sign``), so that commissioning can be tested.
 """
 
 from __future__ import annotations
@@ -111,11 +112,14 @@ class Body:
         damping = 2.0 * math.sqrt(options.hold_stiffness_nm_per_rad * self.plant.inertia)
         self.spring = options.hold_stiffness_nm_per_rad if options.hold_deg is not None else 0.0
         self.damper = damping if options.hold_deg is not None else 0.0
+        # The hand also carries the body's weight at the hold angle, so it rests there.
+        self.hand_nm = -self.plant.ml * self.plant.g * math.sin(self.hold_rad) \
+            if options.hold_deg is not None else 0.0
         self.stop_rad = math.radians(STOP_DEG)
 
     def _external(self, t: float) -> float:
         p = self.plant
-        c1 = -self.spring * (p.theta1 - self.hold_rad) - self.damper * p.theta1_dot
+        c1 = self.hand_nm - self.spring * (p.theta1 - self.hold_rad) - self.damper * p.theta1_dot
         for push in self.options.pushes:
             if push.at_s <= t < push.at_s + push.duration_s:
                 c1 += push.torque_nm

@@ -1,0 +1,185 @@
+"""Commissioning: ``gpcd jog`` names the sign to flip, ``gpcd probe`` reads without driving, and
+``config/rig.yaml`` loads. Jog runs against the emulator in process (every wiring error) and as
+two processes (``gpcd emulate`` + ``gpcd jog``)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import select
+import subprocess
+import sys
+import time
+import tty
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from drivers.base import DriverContext
+from drivers.registry import build_all
+from gpcd.cli import main as gpcd_main
+from gpcd.clock import VirtualClock
+from gpcd.commands.jog import Recording, assess, run_jog
+from gpcd.config import Config, load, parse
+from sim.emulator import Emulator, EmulatorOptions
+
+ROOT = Path(__file__).resolve().parent.parent
+GPCD = [sys.executable, "-m", "gpcd"]
+
+
+def jog_in_process(tmp_path: Path, motor_sign: int, encoder_sign: int,
+                   stiffness: float = 20.0) -> tuple[Recording, Emulator]:
+    clock = VirtualClock(10**9)
+    options = EmulatorOptions(hold_deg=0.0, motor_sign=motor_sign, encoder_sign=encoder_sign,
+                              hold_stiffness_nm_per_rad=stiffness)
+    emulator = Emulator(Config(), tmp_path / "rig", options, clock=clock)
+    emulator.open()
+    config = parse(emulator.rig_config(), "<emitted>")
+    drivers = build_all(DriverContext(config, clock))
+    for d in drivers.all():
+        d.open()
+    serial = drivers.inclinometer.serial  # type: ignore[attr-defined]
+
+    def wait_until(deadline_ns: int) -> None:
+        while clock() < deadline_ns:
+            clock.advance(1_000_000)
+            emulator.tick()
+        if not serial.in_waiting:
+            select.select([serial.fd], [], [], 0.2)  # the pty's kernel worker hands it over
+
+    try:
+        rec = run_jog(drivers.inclinometer, drivers.encoder, drivers.motor, clock, wait_until,
+                      torque_nm=0.05, pulse_s=0.2, period_s=0.01, max_wheel_speed_rad_s=1500)
+    finally:
+        for d in drivers.all():
+            d.close()
+        emulator.close()
+    return rec, emulator
+
+
+@pytest.mark.parametrize("motor_sign,encoder_sign,motor,encoder", [
+    (1, 1, "ok", "ok"), (-1, 1, "flip", "ok"), (1, -1, "ok", "flip"), (-1, -1, "flip", "flip"),
+])
+def test_jog_names_the_sign_to_flip(tmp_path: Path, motor_sign: int, encoder_sign: int,
+                                    motor: str, encoder: str) -> None:
+    rec, emulator = jog_in_process(tmp_path, motor_sign, encoder_sign)
+    assert rec.fault is None
+    verdict = assess(rec, Config().plant.i2)
+    assert (verdict.motor_sign, verdict.encoder_sign) == (motor, encoder), verdict.advice
+    assert verdict.accel_ratio == pytest.approx(motor_sign * encoder_sign, rel=0.1)
+    assert verdict.ok == (motor == encoder == "ok")
+    # The braking pulse brought the wheel back to rest, and the DAC was left at zero.
+    assert abs(emulator.body.plant.theta2_dot) < 2.0
+    assert emulator.rig is not None and emulator.rig.last_raw == emulator.rig.zero_raw
+
+
+def test_jog_with_a_rigid_hold_cannot_tell_which_sign(tmp_path: Path) -> None:
+    rec, _ = jog_in_process(tmp_path, -1, 1, stiffness=2000.0)  # the body hardly budges
+    verdict = assess(rec, Config().plant.i2)
+    assert verdict.motor_sign == verdict.encoder_sign == "unknown"
+    assert any("flip one of motor.sign and encoder.sign" in a for a in verdict.advice)
+
+
+def test_jog_when_the_wheel_does_not_move() -> None:
+    rec = Recording(0.05, 0.2)
+    for k in range(90):
+        rec.body_t.append(k * 0.01)
+        rec.body.append(0.0)
+        rec.wheel_t.append(k * 0.01)
+        rec.wheel.append(1.0)
+    verdict = assess(rec, 0.0004176)
+    assert verdict.encoder_sign == verdict.motor_sign == "unknown"
+    assert "hardly moved" in verdict.advice[0]
+
+
+@pytest.fixture
+def emulate(tmp_path: Path) -> Iterator[object]:
+    procs: list[subprocess.Popen[str]] = []
+
+    def start(*extra: str) -> Path:
+        config = tmp_path / f"rig{len(procs)}.yaml"
+        proc = subprocess.Popen([*GPCD, "emulate", "--write-config", str(config), *extra],
+                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs.append(proc)
+        deadline = time.monotonic() + 20
+        while not config.exists():
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline, "gpcd emulate never wrote its config"
+            time.sleep(0.02)
+        return config
+
+    yield start
+    for proc in procs:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def test_jog_against_gpcd_emulate_across_processes(emulate: object) -> None:
+    config = emulate("--hold-deg", "0", "--motor-sign", "-1")  # type: ignore[operator]
+    out = subprocess.run([*GPCD, "jog", "--config", str(config), "--yes", "--json"],
+                         capture_output=True, text=True, timeout=30)
+    assert out.returncode == 1, out.stderr
+    result = json.loads(out.stdout)
+    assert result["motor_sign"] == "flip" and result["encoder_sign"] == "ok"
+    assert "motor.sign flip" in out.stderr
+
+
+def test_probe_reads_the_sensors_and_leaves_the_motor_alone(emulate: object) -> None:
+    config = emulate("--hold-deg", "2")  # type: ignore[operator]
+    dac = Path(load(config).drivers.motor.options["path"])
+    before = (dac.read_text(), dac.stat().st_mtime_ns)
+    out = subprocess.run([*GPCD, "probe", "--config", str(config), "--duration", "0.5",
+                          "--json"], capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    incl, enc = result["inclinometer"], result["encoder"]
+    assert incl["samples"] > 20 and enc["samples"] > 20
+    assert incl["last_deg"] == pytest.approx(2.0, abs=0.02)
+    assert incl["fault"] is None and incl["counters"]["bad_bytes"] == 0
+    assert (dac.read_text(), dac.stat().st_mtime_ns) == before
+
+
+def test_probe_fails_on_a_silent_inclinometer(tmp_path: Path,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    count = tmp_path / "count"
+    count.write_text("7\n")
+    config = tmp_path / "silent.yaml"
+    config.write_text(f"""
+drivers:
+  inclinometer: {{kind: serial, port: {os.ttyname(slave)}}}
+  encoder: {{kind: counter, path: {count}, ceiling: 65535}}
+  motor: {{kind: none}}
+""")
+    try:
+        status = gpcd_main(["probe", "--config", str(config), "--duration", "0.2", "--json"])
+    finally:
+        os.close(master)
+        os.close(slave)
+    captured = capsys.readouterr()
+    assert status == 1
+    assert "inclinometer: no valid sample" in captured.err
+    assert json.loads(captured.out)["encoder"]["samples"] > 5
+
+
+def test_jog_refuses_without_confirmation_or_with_a_large_torque(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+        ) -> None:
+    monkeypatch.setattr(sys, "stdin", open(os.devnull))  # noqa: SIM115
+    assert gpcd_main(["jog", "--config", str(ROOT / "config" / "rig.yaml")]) == 2
+    assert "--yes" in capsys.readouterr().err
+    assert gpcd_main(["jog", "--yes", "--torque-nm", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "half the torque limit" in err and len(err.strip().splitlines()) == 1
+
+
+def test_rig_config_loads_and_builds_without_io() -> None:
+    config = load(ROOT / "config" / "rig.yaml")
+    assert config.safety.arming == "manual"
+    drivers = build_all(DriverContext(config, time.monotonic_ns))
+    assert [type(d).__name__ for d in drivers.all()] == ["SerialInclinometer", "CounterEncoder",
+                                                         "IioDac"]
+    assert math.isclose(config.motor.torque_limit_nm, 2.5)
