@@ -61,6 +61,11 @@ class ConfigError(ValueError):
         where = f"{source}: {key}" if key else source
         super().__init__(f"{where}: {reason}")
 
+    def __reduce__(self) -> tuple[type[ConfigError], tuple[str, str, str]]:
+        # Exceptions unpickle from self.args (the one message): rebuild from the three parts, so
+        # a ConfigError raised in a worker process comes back whole.
+        return (type(self), (self.source, self.key, self.reason))
+
 
 def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)

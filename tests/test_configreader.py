@@ -129,3 +129,13 @@ def test_load_yaml_refuses_a_key_written_twice() -> None:
     assert info.value.problem_mark.line + 1 == 4  # type: ignore[attr-defined]
     assert load_yaml("a: &x {m1: 1}\nb:\n  <<: *x\n  m2: 2\n")["b"] == {"m1": 1, "m2": 2}
     assert load_yaml("a: {m1: 1}\nb: {m1: 2}\n") == {"a": {"m1": 1}, "b": {"m1": 2}}
+
+
+def test_config_error_pickles_whole() -> None:
+    """A ConfigError raised in a worker process (gpcd sweep) comes back with its three parts."""
+    import pickle
+
+    back = pickle.loads(pickle.dumps(ConfigError("f.yaml", "controller.horizon", "too short")))
+    assert isinstance(back, ConfigError)
+    assert (back.source, back.key, back.reason) == ("f.yaml", "controller.horizon", "too short")
+    assert str(back) == "f.yaml: controller.horizon: too short"
