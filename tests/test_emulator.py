@@ -9,13 +9,18 @@ from __future__ import annotations
 
 import math
 import select
+import signal
+import subprocess
+import sys
+import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
 import pytest
+import yaml
 
 from drivers import canopen
 from drivers.base import DriverContext, Inclinometer, Sample
@@ -237,3 +242,83 @@ def test_push_parsing() -> None:
     for bad in ("8", "x:1", "-1:0.5", "1:0.5:0", "1:nan"):
         with pytest.raises(ValueError):
             Push.parse(bad)
+
+
+GPCD = [sys.executable, "-m", "gpcd"]
+PUSH_AT_S = 3.5
+
+
+def wait_for(predicate: Callable[[], bool], what: str, procs: list[subprocess.Popen[str]],
+             timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        for proc in procs:
+            if proc.poll() is not None:
+                raise AssertionError(f"{what}: a process exited {proc.returncode}: "
+                                     f"{proc.communicate()[1]}")
+        if time.monotonic() > deadline:
+            raise AssertionError(f"{what}: timed out")
+        time.sleep(0.05)
+
+
+def truth_rows(path: Path) -> list[list[float]]:
+    lines = path.read_text().splitlines()[1:]
+    return [[float(x) for x in line.split(",")] for line in lines if line.count(",") == 6]
+
+
+def test_daemon_holds_the_emulated_pendulum_across_processes(tmp_path: Path) -> None:
+    """Issue 4's acceptance: gpcd start on serial + counter + iio-dac drivers, against gpcd
+    emulate with line noise and bad checksums and a 16-bit wrapping counter, holds the pendulum
+    through a push; SIGTERM ends it within a second and leaves the DAC at 0 V."""
+    rig, truth = tmp_path / "rig.yaml", tmp_path / "truth.csv"
+    emulator = subprocess.Popen(
+        [*GPCD, "emulate", "--write-config", str(rig), "--truth", str(truth),
+         "--initial-tilt-deg", "3", "--push", f"{PUSH_AT_S}:0.5:0.1", "--line-noise", "0.03",
+         "--bad-checksums", "0.03", "--dir", str(tmp_path / "sys")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    procs = [emulator]
+    try:
+        wait_for(rig.exists, "gpcd emulate writes its config", procs)
+        data = yaml.safe_load(rig.read_text())
+        telemetry = tmp_path / "telemetry.csv"
+        data["runtime"] = {"runtime_dir": str(tmp_path / "run"),
+                           "state_dir": str(tmp_path / "state"),
+                           "telemetry": {"path": str(telemetry)}}
+        config = tmp_path / "daemon.yaml"
+        config.write_text(yaml.safe_dump(data))
+        daemon = subprocess.Popen([*GPCD, "start", "--config", str(config)],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs.append(daemon)
+        wait_for(lambda: any(r[0] > PUSH_AT_S + 2.5 for r in truth_rows(truth)),
+                 "the emulator runs past the push", procs, timeout=60)
+        rows = truth_rows(truth)  # the pendulum as the daemon held it, up to the signal
+        sent = time.monotonic()
+        daemon.send_signal(signal.SIGTERM)
+        daemon.wait(timeout=10)
+        exit_s = time.monotonic() - sent
+        out, err = daemon.communicate()
+        assert daemon.returncode == 0, err
+        assert exit_s < 1.0
+        dac = Path(data["drivers"]["motor"]["path"])
+        assert int(dac.read_text().split()[0]) == 2048  # (2048 − 2048) × scale = 0 V
+        time.sleep(0.1)
+        assert truth_rows(truth)[-1][5] == 0.0  # the emulated wheel feels no torque
+        released = next(r[0] for r in rows if r[6] == 0)
+        assert released < PUSH_AT_S, "the daemon never engaged before the push"
+        after_push = [abs(math.degrees(r[1])) for r in rows if PUSH_AT_S <= r[0] < PUSH_AT_S + 1]
+        end = rows[-1][0]
+        last_second = [abs(math.degrees(r[1])) for r in rows if r[0] > end - 1.0]
+        assert max(after_push) > 1.0  # the push moved it
+        assert max(last_second) < 0.5  # and the daemon brought it back upright
+        assert abs(rows[-1][2]) < 0.1
+        header, *records = telemetry.read_text().splitlines()
+        columns = header.split(",")
+        last = dict(zip(columns, records[-1].split(",")))
+        assert last["state"] == "stopping" and float(last["u"]) == 0.0
+        assert int(float(last["bad_bytes"])) > 0  # the line noise was seen and skipped
+        assert not any(dict(zip(columns, r.split(",")))["state"] == "fault" for r in records)
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.terminate()
+                proc.wait(timeout=10)
