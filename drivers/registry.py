@@ -33,7 +33,7 @@ BUILTIN: dict[str, dict[str, str]] = {
     },
 }
 
-_BASES: dict[str, type[Driver]] = {
+_BASES: dict[str, type] = {
     "inclinometer": Inclinometer, "encoder": WheelEncoder, "motor": MotorOutput,
 }
 

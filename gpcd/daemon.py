@@ -306,7 +306,7 @@ def run(config: Config, options: Options, on_ready: Any = None) -> int:
 
 
 def _stopper(service: ControlService) -> Any:
-    names = {signal.SIGTERM: "SIGTERM", signal.SIGINT: "SIGINT"}
+    names: dict[int, str] = {signal.SIGTERM: "SIGTERM", signal.SIGINT: "SIGINT"}
 
     def handler(signum: int, frame: FrameType | None) -> None:
         service.request_stop(names.get(signum, "signal"))

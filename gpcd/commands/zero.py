@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import argparse
 import time
+from typing import cast
 
-from drivers.base import DriverContext
+from drivers.base import DriverContext, MotorOutput
 from drivers.registry import build
 from gpcd.cli import EXIT_OK, add_common, config_of
 
@@ -22,7 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 def main(args: argparse.Namespace) -> int:
     config = config_of(args)
-    motor = build(config.drivers.motor, "motor", DriverContext(config, time.monotonic_ns))
+    motor = cast(MotorOutput, build(config.drivers.motor, "motor",
+                                    DriverContext(config, time.monotonic_ns)))
     with motor:
         motor.zero()
     print(f"motor ({config.drivers.motor.kind}) at zero")
