@@ -6,7 +6,7 @@ from __future__ import annotations
 import importlib
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, cast
 
 from drivers.base import Driver, DriverContext, Inclinometer, MotorOutput, WheelEncoder
 
@@ -61,7 +61,7 @@ def driver_class(role: str, kind: str) -> type[Driver]:
     cls = getattr(importlib.import_module(module), name)
     if not (isinstance(cls, type) and issubclass(cls, _BASES[role])):
         raise TypeError(f"{target} is not a {_BASES[role].__name__}")
-    return cls
+    return cast(type[Driver], cls)
 
 
 @dataclass
