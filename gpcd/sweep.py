@@ -261,8 +261,9 @@ def run_sweep(text: str, source: str, x: Axis, y: Axis, duration_s: float, *,
 
 def plot_maps(results: Sequence[SweepResult], titles: Sequence[str], path: str | Path,
               suptitle: str | None = None) -> None:
-    """Heat maps side by side (settling time where stable, grey where not), with the static
-    bound asin(τ_max / m̄l g) drawn on a tilt axis. Needs the ``plot`` extra (matplotlib)."""
+    """Heat maps side by side — settling time where stable, dark grey where the pendulum fell,
+    light grey where it stayed up without settling within 0.5° — with the static bound
+    asin(τ_max / m̄l g) drawn on a tilt axis. Needs the ``plot`` extra (matplotlib)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -275,8 +276,11 @@ def plot_maps(results: Sequence[SweepResult], titles: Sequence[str], path: str |
         xs, ys = np.array(r.x.values), np.array(r.y.values)
         settle = np.array([p.settling_time_s if p.stable and p.settling_time_s is not None
                            else np.nan for p in r.points]).reshape(len(ys), len(xs))
-        ax.pcolormesh(_edges(xs), _edges(ys), np.where(r.stable_grid(), np.nan, 1.0),
-                      cmap="Greys", vmin=0.0, vmax=2.5, shading="flat")
+        # Not stable: dark where it fell (a fault), light where it stayed up but unsettled.
+        fell = np.array([p.fault is not None for p in r.points]).reshape(len(ys), len(xs))
+        shade = np.where(r.stable_grid(), np.nan, np.where(fell, 0.55, 0.2))
+        ax.pcolormesh(_edges(xs), _edges(ys), shade, cmap="Greys", vmin=0.0, vmax=1.0,
+                      shading="flat")
         image = ax.pcolormesh(_edges(xs), _edges(ys), settle, cmap="viridis", shading="flat",
                               vmin=0.0, vmax=r.duration_s)
         _bound(ax, r)
@@ -284,9 +288,11 @@ def plot_maps(results: Sequence[SweepResult], titles: Sequence[str], path: str |
         ax.set_ylim(_edges(ys)[[0, -1]])
         ax.set_xlabel(r.x.name)
         ax.set_ylabel(r.y.name)
-        ax.set_title(f"{title}: {int(r.stable_grid().sum())}/{len(r.points)} stable")
+        ax.set_title(f"{title}: {int(r.stable_grid().sum())} stable, {int(fell.sum())} fell"
+                     f" of {len(r.points)}", fontsize=10)
     if image is not None:
-        fig.colorbar(image, ax=list(axes[0]), label="settling time [s] (grey: not stable)")
+        fig.colorbar(image, ax=list(axes[0]),
+                     label="settling time [s]; grey: up, unsettled; dark: fell")
     if suptitle:
         fig.suptitle(suptitle)
     fig.savefig(path, dpi=110)
