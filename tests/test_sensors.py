@@ -163,3 +163,42 @@ def test_the_phase_of_the_low_pass_matches_the_closed_form() -> None:
     # sin(ωt) = Im(e^{jωt}): the response −j H e^{jωt}/… has phase arg(H) − 90°.
     lag = cmath.phase(phasor) + math.pi / 2
     assert math.degrees(lag) == pytest.approx(-45.0, abs=1.5)
+
+
+def test_a_realistic_rig_cycle_keeps_no_allocations() -> None:
+    # The per-cycle path with the models on: sensors at their rates, drive, pushes and a mass,
+    # and the Kalman estimator; noise blocks are refilled on the way (4096 draws each).
+    from gpcd.cycle import Cycle, make_step
+    from gpcd.design import gain_for
+    from gpcd.safety import Supervisor
+    from gpcd.telemetry import TelemetryRing
+
+    config = parse("""
+estimator: {kind: kalman}
+sim:
+  initial_tilt_deg: 1
+  sensors: realistic
+  sensor_model: {inclinometer: {rate_hz: 1000}}
+  disturbances:
+    - {kind: impulse, start_s: 5, duration_s: 0.1, torque_nm: 0.2}
+    - {kind: mass, start_s: 20, mass_kg: 0.1, distance_m: 0.1, angle_deg: 20}
+""", "t")
+    clock = VirtualClock()
+    drivers = build_all(DriverContext(config, clock))
+    step = make_step(config, gain_for(config), Supervisor(armed=True))
+    cycle = Cycle(drivers, step, config.motor.torque_per_volt, TelemetryRing(16, True))
+    step.reset(0)
+
+    def run(k0: int, n: int) -> None:
+        for k in range(k0, k0 + n):
+            clock.sleep_until(k * 10_000_000)
+            cycle.control(k * 10_000_000)
+            cycle.record(k, k * 0.01, 0.0, 0.0)
+
+    run(0, 1000)
+    import sys
+
+    before = sys.getallocatedblocks()
+    run(1000, 5000)
+    assert sys.getallocatedblocks() - before < 50
+    assert step.supervisor.fault_reason is None
