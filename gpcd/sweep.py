@@ -147,6 +147,18 @@ def simulate_point(base: Config, x_name: str, y_name: str, duration_s: float, in
 _PARSED: dict[tuple[str, str], Config] = {}
 
 
+def limit_blas_threads() -> None:
+    """Worker initializer: one BLAS thread per process.
+
+    A forked worker otherwise inherits OpenBLAS's thread pool, whose threads spin-wait after each
+    small matrix call (a gain design, a Kalman filter): two such workers on two cores slowed a
+    20 × 20 sweep to 0.9× one worker; limited to one thread each they reach 1.96×.
+    """
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")
+
+
 def run_chunk(text: str, source: str, x_name: str, y_name: str, duration_s: float,
               items: Sequence[tuple[int, float, float]]) -> list[Point]:
     """Run a chunk of points in a worker; the parsed config is kept per process."""
@@ -237,7 +249,8 @@ def run_sweep(text: str, source: str, x: Axis, y: Axis, duration_s: float, *,
     size = max(1, math.ceil(len(items) / (n_workers * chunks_per_worker)))
     chunks = [items[i:i + size] for i in range(0, len(items), size)]
     own = executor is None
-    pool: Executor = ProcessPoolExecutor(max_workers=n_workers) if own else executor  # type: ignore[assignment]
+    pool: Executor = (ProcessPoolExecutor(max_workers=n_workers, initializer=limit_blas_threads)
+                      if own else executor)  # type: ignore[assignment]
     points: list[Point | None] = [None] * len(items)
     done = 0
     try:
