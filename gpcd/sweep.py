@@ -207,10 +207,10 @@ class SweepResult:
             rows.append({self.y.name: float(yv), "stable_points": int(stable_x.size),
                          f"{self.x.name}_range": None if stable_x.size == 0 else
                          [float(stable_x.min()), float(stable_x.max())]})
-        iy, ix = np.nonzero(grid)
-        box = None if ix.size == 0 else {
-            self.x.name: [float(xs[ix].min()), float(xs[ix].max())],
-            self.y.name: [float(ys[iy].min()), float(ys[iy].max())]}
+        rows_in, cols_in = np.nonzero(grid)
+        box = None if cols_in.size == 0 else {
+            self.x.name: [float(xs[cols_in].min()), float(xs[cols_in].max())],
+            self.y.name: [float(ys[rows_in].min()), float(ys[rows_in].max())]}
         return {"x": {"name": self.x.name, "values": list(self.x.values)},
                 "y": {"name": self.y.name, "values": list(self.y.values)},
                 "duration_s": self.duration_s, "points": len(self.points),
