@@ -145,23 +145,32 @@ def simulate_point(base: Config, x_name: str, y_name: str, duration_s: float, in
 
 
 _PARSED: dict[tuple[str, str], Config] = {}
+_BLAS_LIMITED: list[bool] = []
 
 
 def limit_blas_threads() -> None:
-    """Worker initializer: one BLAS thread per process.
+    """One BLAS thread in this worker process (once).
 
-    A forked worker otherwise inherits OpenBLAS's thread pool, whose threads spin-wait after each
-    small matrix call (a gain design, a Kalman filter): two such workers on two cores slowed a
-    20 × 20 sweep to 0.9× one worker; limited to one thread each they reach 1.96×.
+    A worker otherwise inherits or starts OpenBLAS's thread pool, whose threads spin-wait after
+    each small matrix call (a gain design, a Kalman filter): two such workers on two cores ran a
+    20 × 20 sweep at 0.9× one worker; limited to one thread each they reach 1.86×.
     """
-    from threadpoolctl import threadpool_limits
+    if not _BLAS_LIMITED:
+        from threadpoolctl import threadpool_limits
 
-    threadpool_limits(limits=1, user_api="blas")
+        threadpool_limits(limits=1, user_api="blas")
+        _BLAS_LIMITED.append(True)
 
 
 def run_chunk(text: str, source: str, x_name: str, y_name: str, duration_s: float,
-              items: Sequence[tuple[int, float, float]]) -> list[Point]:
-    """Run a chunk of points in a worker; the parsed config is kept per process."""
+              items: Sequence[tuple[int, float, float]], caller_pid: int = 0) -> list[Point]:
+    """Run a chunk of points in a worker; the parsed config is kept per process.
+
+    In a process other than the caller's (a pool's or a Dask worker's) BLAS is limited to one
+    thread first; in the caller's own process (a thread executor) its settings are left alone.
+    """
+    if os.getpid() != caller_pid:
+        limit_blas_threads()
     key = (text, source)
     base = _PARSED.get(key)
     if base is None:
@@ -249,15 +258,14 @@ def run_sweep(text: str, source: str, x: Axis, y: Axis, duration_s: float, *,
     size = max(1, math.ceil(len(items) / (n_workers * chunks_per_worker)))
     chunks = [items[i:i + size] for i in range(0, len(items), size)]
     own = executor is None
-    pool: Executor = (ProcessPoolExecutor(max_workers=n_workers, initializer=limit_blas_threads)
-                      if own else executor)  # type: ignore[assignment]
+    pool: Executor = ProcessPoolExecutor(max_workers=n_workers) if own else executor  # type: ignore[assignment]
     points: list[Point | None] = [None] * len(items)
     done = 0
     try:
         from concurrent.futures import as_completed
 
-        futures = [pool.submit(run_chunk, text, source, x.name, y.name, duration_s, chunk)
-                   for chunk in chunks]
+        futures = [pool.submit(run_chunk, text, source, x.name, y.name, duration_s, chunk,
+                               os.getpid()) for chunk in chunks]
         for future in as_completed(futures):
             for p in future.result():
                 points[p.index] = p
