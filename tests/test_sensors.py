@@ -202,3 +202,34 @@ sim:
     run(1000, 5000)
     assert sys.getallocatedblocks() - before < 50
     assert step.supervisor.fault_reason is None
+
+
+@pytest.mark.parametrize("text, key", [
+    ("sim: {sensors: noisy}", "sim.sensors"),
+    ("sim: {sensor_model: {inclinometer: {rate: 100}}}", "sim.sensor_model.inclinometer.rate"),
+    ("sim: {sensor_model: {inclinometer: {bandwidth_hz: 0}}}",
+     "sim.sensor_model.inclinometer.bandwidth_hz"),
+    ("sim: {sensor_model: {inclinometer: {noise_deg: -0.1}}}",
+     "sim.sensor_model.inclinometer.noise_deg"),
+    ("sim: {sensor_model: {encoder: {counts_per_rev: 0}}}",
+     "sim.sensor_model.encoder.counts_per_rev"),
+    ("sim: {sensor_model: {drive: {back_emf: 1}}}", "sim.sensor_model.drive.back_emf"),
+    ("sim: {sensor_model: {motor: {}}}", "sim.sensor_model.motor"),
+    ("estimator: {kind: kalman, process_noise_nm: 0}", "estimator.process_noise_nm"),
+    ("estimator: {kind: ukf}", "estimator.kind"),
+    ("controller: {kind: mpc}", "controller.kind"),
+])
+def test_bad_sensor_model_and_kinds_are_refused_by_dotted_name(text: str, key: str) -> None:
+    from gpcd.configreader import ConfigError
+
+    with pytest.raises(ConfigError) as info:
+        parse(text, "t.yaml")
+    assert info.value.key == key
+
+
+def test_sensor_model_defaults_are_documented_values() -> None:
+    m = parse("{}", "t").sim.sensor_model
+    assert (m.inclinometer.rate_hz, m.inclinometer.bandwidth_hz, m.encoder.counts_per_rev) == (
+        100.0, 30.0, 2000)
+    assert m.drive.torque_limit_nm == pytest.approx(30 * 0.0276)
+    assert parse("{}", "t").sim.sensors == "ideal"
