@@ -17,7 +17,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from gpcd.sweep import Axis, SweepResult, plot_maps, run_sweep
+from gpcd.sweep import Axis, SweepResult, parse_axis, plot_maps, run_sweep
 
 FIGURES = Path(__file__).resolve().parent / "figures"
 CONTROLLERS = {"GPC (paper, N = 40)": "controller: {kind: gpc}\n",
@@ -27,8 +27,8 @@ REALISTIC = ("motor: {torque_per_volt: 0.0828, voltage_limit: 10.0}\n"
 
 
 def _grid(name: str, lo: float, hi: float, n: int) -> Axis:
-    step = (hi - lo) / (n - 1) if n > 1 else 0.0
-    return Axis(name, tuple(round(lo + k * step, 6) for k in range(n)))
+    """The grid ``gpcd sweep --x NAME=LO:HI:N`` builds, so both give the same map."""
+    return parse_axis(f"{name}={lo}:{hi}:{n}")
 
 
 def _maps(x: Axis, y: Axis, duration_s: float, workers: int | None,
