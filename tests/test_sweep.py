@@ -123,3 +123,16 @@ def test_the_dask_executor_on_a_local_cluster(tmp_path: Path) -> None:
         a = run_sweep(REALISTIC, "t", X, Y, 2.0, executor=client.get_executor(), workers=2)
     b = run_sweep(REALISTIC, "t", X, Y, 2.0, workers=1)
     assert _csv(a, tmp_path / "a.csv") == _csv(b, tmp_path / "b.csv")
+
+
+def test_sweep_command_on_a_dask_scheduler(capsys: pytest.CaptureFixture[str]) -> None:
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster:
+        status = main(["sweep", "--x", "initial_tilt_deg=5,40", "--y", "inertia_error=0",
+                       "--duration", "2", "--dask", cluster.scheduler_address, "--json",
+                       "--quiet"])
+    assert status == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["points"] == 2 and summary["stable_points"] == 1
+
