@@ -8,7 +8,7 @@ the law Δu = −K·x_e (eq 13) is four multiplications on floats.
 from __future__ import annotations
 
 from drivers.base import Sample
-from gpcd.estimator import DifferenceEstimator
+from gpcd.estimator import Estimator
 from gpcd.gpc import Gain
 from gpcd.safety import RUNNING, Limits, Supervisor, check
 
@@ -25,7 +25,7 @@ class ControllerStep:
     __slots__ = ("k0", "k1", "k2", "k3", "torque_limit_nm", "estimator", "limits",
                  "supervisor", "theta1", "theta1_dot", "theta2_dot", "u_nm", "measured")
 
-    def __init__(self, gain: Gain, torque_limit_nm: float, estimator: DifferenceEstimator,
+    def __init__(self, gain: Gain, torque_limit_nm: float, estimator: Estimator,
                  limits: Limits, supervisor: Supervisor) -> None:
         self.k0, self.k1, self.k2, self.k3 = gain.K
         self.torque_limit_nm = torque_limit_nm

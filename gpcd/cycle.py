@@ -18,7 +18,7 @@ def make_step(config: Config, gain: Gain, supervisor: Supervisor) -> ControllerS
     """The controller step of ``config`` around ``gain``, with the estimator ``estimator.kind``
     designed for the nominal plant at the control period."""
     estimator = make_estimator(config.plant, config.controller.period_s, config.estimator)
-    return ControllerStep(gain, config.motor.torque_limit_nm, estimator,  # type: ignore[arg-type]
+    return ControllerStep(gain, config.motor.torque_limit_nm, estimator,
                           Limits.from_config(config.safety), supervisor)
 
 

@@ -16,13 +16,16 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
 
 
 def main(args: argparse.Namespace) -> int:
-    gain = gain_for(config_of(args))
+    config = config_of(args)
+    gain = gain_for(config)
     if args.json:
         print_json({"K": list(gain.K), "state": list(STATE_NAMES), "period_s": gain.period_s,
                     "horizon": gain.horizon, "lambda": gain.lambda_,
                     "closed_loop_spectral_radius": gain.spectral_radius})
         return EXIT_OK
-    print(f"GPC gain, T = {gain.period_s:g} s, N = {gain.horizon}, lambda = {gain.lambda_:g}")
+    kind = config.controller.kind
+    horizon = "infinite horizon" if kind == "lqr" else f"N = {gain.horizon}"
+    print(f"{kind.upper()} gain, T = {gain.period_s:g} s, {horizon}, lambda = {gain.lambda_:g}")
     print("  Delta u = -K x,  x = [theta1 rad, theta1_dot rad/s, theta2_dot rad/s, u(k-1) N m]")
     for name, k in zip(STATE_NAMES, gain.K):
         print(f"  K[{name:<10}] = {k:+.6e}")
