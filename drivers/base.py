@@ -12,11 +12,13 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
 if TYPE_CHECKING:
     from gpcd.config import Config
     from gpcd.configreader import Section
+
+D = TypeVar("D", bound="Driver")
 
 Clock = Callable[[], int]
 """A monotonic clock in integer nanoseconds: ``time.monotonic_ns`` or a virtual clock."""
@@ -73,7 +75,7 @@ class Driver(ABC):
         """Counters for status and telemetry (samples, bad bytes, …)."""
         return {}
 
-    def __enter__(self) -> Driver:
+    def __enter__(self: D) -> D:
         self.open()
         return self
 

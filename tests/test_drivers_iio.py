@@ -5,6 +5,7 @@ from __future__ import annotations
 import errno
 import os
 from pathlib import Path
+from typing import Any
 
 import pytest
 from drivertools import make
@@ -100,11 +101,14 @@ def test_open_failures_and_option_errors(tmp_path: Path) -> None:
             dac(path).open()
     with pytest.raises(DriverError, match="nowhere"):
         dac(tmp_path / "nowhere" / "out_voltage0_raw", scale=1.0).open()
-    for options, key in [({"path": str(tmp_path / "in_voltage0_raw")}, "path"),
-                         ({"raw_range": [10, 5]}, "raw_range"),
-                         ({"zero_raw": 5000}, "zero_raw"),
-                         ({"scale": -1}, "scale"),
-                         ({"gain": 2}, "gain")]:
+    cases: list[tuple[dict[str, Any], str]] = [
+        ({"path": str(tmp_path / "in_voltage0_raw")}, "path"),
+        ({"raw_range": [10, 5]}, "raw_range"),
+        ({"zero_raw": 5000}, "zero_raw"),
+        ({"scale": -1}, "scale"),
+        ({"gain": 2}, "gain"),
+    ]
+    for options, key in cases:
         with pytest.raises(ConfigError) as info:
             dac(path, **options)
         assert info.value.key == f"drivers.motor.{key}"

@@ -43,7 +43,7 @@ def _sign(text: str) -> int:
     return int(text)
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("emulate", help="emulate a rig (pty inclinometer, counter, IIO DAC) "
                        "for the real drivers")
     add_common(p, json_flag=False)

@@ -184,7 +184,7 @@ def assess(rec: Recording, i2: float) -> Verdict:
     return Verdict(accel, expected, ratio, deflection, encoder_sign, motor_sign, tuple(advice))
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("jog", help="a small torque pulse, pendulum held, to check the encoder "
                        "and motor signs")
     add_common(p)

@@ -58,7 +58,7 @@ class SensorStats:
                 "counters": self.counters, "fault": self.fault}
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("probe", help="read the sensors live; the motor is not touched")
     add_common(p)
     p.add_argument("--duration", type=positive_float, default=5.0, metavar="S",
