@@ -4,9 +4,11 @@ The TPDO (default COB-ID 0x180 + node_id) carries the position at byte ``offset`
 drive's 0x6064 "position actual value" (``type: int32``) or a CiA 406 encoder's 0x6004
 (``type: uint32``, wrapping at its total measuring range 0x6002: ``range`` counts). Either is
 unwrapped by the shortest signed difference. ``sync: true`` makes the host the SYNC producer at
-the control period (one SYNC per poll) for drives whose TPDO is synchronous. The node's
-heartbeat (0x700 + node_id) is watched; its loss is a fault. Messages are stamped on arrival
-with the loop's clock, not python-can's wall-clock stamps.
+the control period (one SYNC per poll) for drives whose TPDO is synchronous; the answer to a
+cycle's SYNC is read the next cycle, so its stamp is one period late, and consistently so. The
+node's heartbeat (0x700 + node_id; enable the drive's producer, object 0x1017) is watched; its
+loss is a fault. Messages are stamped on arrival with the loop's clock, not python-can's
+wall-clock stamps.
 """
 
 from __future__ import annotations

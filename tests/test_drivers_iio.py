@@ -112,3 +112,22 @@ def test_open_failures_and_option_errors(tmp_path: Path) -> None:
         with pytest.raises(ConfigError) as info:
             dac(path, **options)
         assert info.value.key == f"drivers.motor.{key}"
+
+
+def test_gpcd_zero_writes_the_zero_code_without_a_daemon(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """systemd's ExecStopPost (after a SIGKILL) through this driver: 0 V, not raw 0."""
+    from gpcd.cli import main as gpcd_main
+
+    path = iio_dir(tmp_path, {"out_voltage1_scale": "4.8828125", "out_voltage1_offset": "-2048"})
+    path.write_text("3900\n")  # the daemon died commanding +9 V
+    config = tmp_path / "rig.yaml"
+    config.write_text(f"""
+drivers:
+  inclinometer: {{kind: serial, port: /dev/ttyNOPE0}}
+  encoder: {{kind: counter, path: {tmp_path / "count"}}}
+  motor: {{kind: iio-dac, path: "{path}"}}
+""")
+    assert gpcd_main(["zero", "--config", str(config)]) == 0
+    assert raw_of(path) == 2048
+    assert "iio-dac" in capsys.readouterr().out
