@@ -7,7 +7,8 @@ given in the config instead. Command volts = torque / motor.torque_per_volt × m
 an amplifier of ``amplifier_gain`` (drive volts per DAC volt) centred on ``zero_raw`` — a
 unipolar DAC level-shifted to ± — the DAC's millivolts are mV(zero_raw) + 1000 × volts / gain.
 The raw value is rounded and clamped to ``raw_range``; ``zero()`` writes zero_raw (by default
-the raw of 0 V). One ``pwrite`` per cycle on a kept descriptor.
+the raw of 0 V). One ``pwrite`` per cycle on a kept descriptor. A channel whose
+``out_voltageN_powerdown`` reads 1 is refused at open: an output that is off is not 0 V.
 """
 
 from __future__ import annotations
@@ -105,6 +106,13 @@ class IioDac(MotorOutput):
         else:
             self.zero_raw = self.zero_raw_option
         self.zero_mv = millivolts_for_raw(self.zero_raw, self.scale, self.offset)
+        powerdown = Path(self.path).parent / f"out_voltage{n}_powerdown"
+        if self._attribute(powerdown.name) == 1.0:
+            # A powered-down output is pulled to ground or floats: behind a level shifter that
+            # is a full-scale command, so gpcd will not be the one to find out.
+            raise DriverError(f"motor: {powerdown} is 1 (the DAC output is off, which is not "
+                              f"0 V at the drive): write {self.zero_raw} to {Path(self.path).name}"
+                              f", then 0 to {powerdown.name}")
         try:
             self.fd = os.open(self.path, os.O_WRONLY | os.O_CLOEXEC)
         except OSError as exc:

@@ -80,6 +80,16 @@ def test_configured_scale_and_missing_scale(tmp_path: Path) -> None:
         assert raw_of(path) == 2000
 
 
+def test_a_powered_down_output_is_refused(tmp_path: Path) -> None:
+    path = iio_dir(tmp_path, {"out_voltage1_scale": "1", "out_voltage1_powerdown": "1"})
+    with pytest.raises(DriverError, match="out_voltage1_powerdown is 1"):
+        dac(path).open()
+    (path.parent / "out_voltage1_powerdown").write_text("0\n")
+    with dac(path) as drv:
+        drv.zero()
+        assert raw_of(path) == 0
+
+
 def test_lost_device_is_a_fault(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     path = iio_dir(tmp_path, {"out_voltage1_scale": "1"})
     with dac(path) as drv:
