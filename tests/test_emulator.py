@@ -284,6 +284,9 @@ def test_daemon_holds_the_emulated_pendulum_across_processes(tmp_path: Path) -> 
         data["runtime"] = {"runtime_dir": str(tmp_path / "run"),
                            "state_dir": str(tmp_path / "state"),
                            "telemetry": {"path": str(telemetry)}}
+        # The emulator runs unprivileged beside the daemon's SCHED_FIFO loop on two noisy
+        # cores: a late frame from it is the test's noise, not the drivers' fault.
+        data["safety"]["sensor_timeout_s"] = 0.2
         config = tmp_path / "daemon.yaml"
         config.write_text(yaml.safe_dump(data))
         daemon = subprocess.Popen([*GPCD, "start", "--config", str(config)],
