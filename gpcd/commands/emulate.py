@@ -88,7 +88,8 @@ def main(args: argparse.Namespace) -> int:
     folder = Path(args.dir) if args.dir else Path(tempfile.mkdtemp(prefix="gpcd-emulate-")) / "rig"
     truth = None
     try:
-        truth = open(args.truth, "w", encoding="utf-8") if args.truth else None  # noqa: SIM115
+        # Line-buffered: a reader of the file sees the plant within one row (10 ms).
+        truth = open(args.truth, "w", encoding="utf-8", buffering=1) if args.truth else None
         emulator = Emulator(config, folder, options, truth=truth)
         emulator.open()
     except OSError as exc:
