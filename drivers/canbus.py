@@ -2,10 +2,11 @@
 
 The encoder and the motor usually sit on one bus (often one drive): they share a :class:`CanLink`
 through ``DriverContext.shared``, so an interface that allows one handle per channel works and
-every received message is seen once. Whichever driver runs first in a cycle drains the receive
-queue without waiting (:meth:`CanLink.pump`) and hands each message to the handlers registered
-for its COB-ID. Error frames are counted; error-passive is a warning, bus-off a fault of every
-driver on the link.
+every received message is seen once. Each driver's poll or write drains the receive queue
+without waiting (:meth:`CanLink.pump`: the first in a cycle finds the messages) and hands each
+message to the handlers registered for its COB-ID. No CAN filters are set: interfaces that
+filter in software would end a ``recv(0)`` drain at the first message filtered out. Error
+frames are counted; error-passive is a warning, bus-off a fault of every driver on the link.
 
 How bus-off reaches us: SocketCAN reports controller state changes as error frames (python-can's
 socketcan bus subscribes to all error classes), which :func:`drivers.canopen.decode_error_frame`
@@ -42,6 +43,7 @@ MAX_MESSAGES = 256
 
 MAX_SEND_FAILURES = 3
 """Consecutive failed sends before the link is a fault (one is a full queue, three a dead bus)."""
+
 
 class CanLink:
     """A python-can bus opened by the first driver and shut by the last."""
