@@ -244,3 +244,25 @@ def test_bad_config_is_exit_2_in_one_line(tmp_path: Path) -> None:
     unstable = write_config(tmp_path, controller={"period_s": 0.001, "horizon": 40})
     r = gpcd("start", "--config", str(unstable))
     assert r.returncode == 2 and "horizon 40" in r.stderr
+
+
+def test_zero_fails_loudly_when_the_write_fails(tmp_path: Path) -> None:
+    """An IIO DAC whose raw file cannot be written: exit 1, one line, never "at zero"."""
+    dac = tmp_path / "iio"
+    dac.mkdir()
+    (dac / "out_voltage0_raw").write_text("2048\n")
+    (dac / "out_voltage0_scale").write_text("0.8\n")
+    cfg = write_config(tmp_path, drivers={
+        "inclinometer": {"kind": "sim"}, "encoder": {"kind": "sim"},
+        "motor": {"kind": "iio-dac", "path": str(dac / "out_voltage0_raw"),
+                  "raw_range": [0, 4095]},
+        "allow_mixed": True})
+    ok = gpcd("zero", "--config", str(cfg))
+    assert ok.returncode == 0, ok.stderr
+    assert "at zero" in ok.stdout
+    # opens fine, every write fails (ENOSPC): the driver records it, zero must not claim success
+    (dac / "out_voltage0_raw").unlink()
+    (dac / "out_voltage0_raw").symlink_to("/dev/full")
+    bad = gpcd("zero", "--config", str(cfg))
+    assert bad.returncode == 1 and bad.stderr.count("\n") == 1, bad.stderr
+    assert "at zero" not in bad.stdout

@@ -12,7 +12,7 @@ from typing import cast
 
 from drivers.base import DriverContext, MotorOutput
 from drivers.registry import build
-from gpcd.cli import EXIT_OK, add_common, config_of
+from gpcd.cli import EXIT_OK, RuntimeFailure, add_common, config_of
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -27,5 +27,8 @@ def main(args: argparse.Namespace) -> int:
                                     DriverContext(config, time.monotonic_ns)))
     with motor:
         motor.zero()
+        # drivers never raise from write(): a failed write shows as the driver's fault
+        if motor.fault_reason is not None:
+            raise RuntimeFailure(f"motor not zeroed: {motor.fault_reason}")
     print(f"motor ({config.drivers.motor.kind}) at zero")
     return EXIT_OK
