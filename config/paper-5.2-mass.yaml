@@ -1,13 +1,14 @@
 # Paper §5.2, the persistent disturbance (Fig. 11): a mass fixed on the body from 5 s on, off its
 # axis, with realistic sensors and a realistic drive. The body settles leaning against the load and
 # the wheel keeps turning at a constant speed (README: the wheel's drift under a persistent load).
-#   gpcd simulate --config config/paper-5.2-mass.yaml --duration 20
+#   gpcd simulate --config config/paper-5.2-mass.yaml
 motor:
   torque_per_volt: 0.0828   # 10 V = 0.828 N m, the drive's limit
   voltage_limit: 10.0
 estimator:
   kind: difference
 sim:
+  duration_s: 20          # what gpcd simulate runs without --duration
   initial_tilt_deg: 2
   sensors: realistic
   seed: 2

@@ -1,6 +1,6 @@
 # Paper §5.2, the punctual disturbances (Fig. 10): four pushes on the body at about 8, 12, 17 and
 # 26 s, with realistic sensors and a realistic drive. Run:
-#   gpcd simulate --config config/paper-5.2-pushes.yaml --duration 30
+#   gpcd simulate --config config/paper-5.2-pushes.yaml
 # Keys not written here keep the defaults of config/sim.yaml (Table 1 and 2, T = 10 ms, N = 40).
 motor:
   torque_per_volt: 0.0828   # [N m / V]: 10 V = 0.828 N m, the drive's limit below, so the
@@ -10,6 +10,7 @@ estimator:
 safety:
   engage_tilt_deg: 20
 sim:
+  duration_s: 30          # what gpcd simulate runs without --duration
   initial_tilt_deg: 2
   sensors: realistic
   seed: 1

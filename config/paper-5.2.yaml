@@ -1,12 +1,13 @@
 # Paper §5.2, scenario 2 as run on the rig: both disturbances combined — the added mass of
 # Fig. 11 from 4 s on and the four pushes of Fig. 10 — with realistic sensors and drive.
-#   gpcd simulate --config config/paper-5.2.yaml --duration 30
+#   gpcd simulate --config config/paper-5.2.yaml
 motor:
   torque_per_volt: 0.0828   # 10 V = 0.828 N m, the drive's limit
   voltage_limit: 10.0
 estimator:
   kind: difference
 sim:
+  duration_s: 30          # what gpcd simulate runs without --duration
   initial_tilt_deg: 2
   sensors: realistic
   seed: 3

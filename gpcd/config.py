@@ -193,7 +193,8 @@ class Disturbance:
 class SimConfig:
     """§4: the initial tilt [deg] and the inertia error ΔI of eq (14) as a fraction; §5.2's
     disturbances; the sensors (``ideal``: exact angles, stamped when polled; ``realistic``: the
-    ``sensor_model``), their noise seeded by ``seed``."""
+    ``sensor_model``), their noise seeded by ``seed``; ``duration_s`` [s], what ``gpcd simulate``
+    runs when not given ``--duration``."""
 
     initial_tilt_deg: float = 18.0
     inertia_error: float = 0.0
@@ -202,6 +203,7 @@ class SimConfig:
     disturbances: tuple[Disturbance, ...] = ()
     seed: int = 0
     max_step_s: float = 1e-3
+    duration_s: float = 10.0
 
 
 @dataclass(frozen=True)
@@ -386,6 +388,7 @@ def _sim(s: Section) -> SimConfig:
         disturbances=_disturbances(s),
         seed=s.integer("seed", d.seed, minval=0),
         max_step_s=s.number("max_step_s", d.max_step_s, above=0.0),
+        duration_s=s.number("duration_s", d.duration_s, above=0.0),
     )
 
 

@@ -62,3 +62,13 @@ def test_under_a_persistent_load_the_body_leans_and_the_wheel_turns_steadily() -
     k = gain_for(config).K
     assert np.mean(c["theta2_dot_true"][late]) == pytest.approx(-k[0] / k[2] * lean, rel=0.03)
     assert abs(np.mean(c["u"][late])) < 0.01
+
+
+
+def test_the_section_5_2_pushes_run_whole_without_duration(capsys: pytest.CaptureFixture[str]
+                                                           ) -> None:
+    """`gpcd simulate --config config/paper-5.2-pushes.yaml`, no --duration, covers the last
+    push (26 s) and holds: the config's sim.duration_s is 30 s."""
+    assert main(["simulate", "--config", str(CONFIG / "paper-5.2-pushes.yaml"), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["steps"] == 3000 and summary["fault"] is None
