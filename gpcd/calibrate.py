@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from gpcd.config import Config
+from gpcd.config import Config, DriversConfig
 from gpcd.gpc import Gain
 from gpcd.model import PlantParams
 
@@ -72,7 +72,8 @@ def simulated_drift_per_degree(config: Config, duration_s: float = 20.0) -> floa
     sim = replace(config.sim, initial_tilt_deg=0.0, sensors="realistic",
                   sensor_model=replace(model, inclinometer=incl),
                   disturbances=())
-    run = simulate.run(replace(config, sim=sim), duration_s)
+    # the rig's own loop, but on the sim drivers: a rig config names serial, counter, … kinds
+    run = simulate.run(replace(config, sim=sim, drivers=DriversConfig()), duration_s)
     if run.summary.fault is not None:
         raise CalibrationError(f"the loop does not hold a 1 deg bias: {run.summary.fault}")
     c = run.columns

@@ -8,12 +8,16 @@ from gpcd.gpc import Gain, UnstableGainError, compute_gain
 from gpcd.lqr import compute_lqr_gain
 
 
+class GainRefused(ConfigError):
+    """The configured controller has no stabilising gain: bad input, named by file and key."""
+
+
 def gain_for(config: Config) -> Gain:
     """The gain of ``config``'s controller on the nominal plant (never the sim's perturbed one).
 
     ``gpc``: eq (13) at the configured horizon; ``lqr``: the infinite-horizon baseline
     (:mod:`gpcd.lqr`), whose :attr:`Gain.horizon` is 0. A gain whose closed loop is not stable is
-    refused as a :class:`ConfigError` naming the config file.
+    refused as :class:`GainRefused`, a :class:`ConfigError` naming the config file.
     """
     c = config.controller
     try:
@@ -23,4 +27,4 @@ def gain_for(config: Config) -> Gain:
     except UnstableGainError as exc:
         # The config chose the gain: name its file and key, as for any other bad value.
         key = "controller.horizon" if c.kind == "gpc" else "controller"
-        raise ConfigError(config.source, key, str(exc)) from None
+        raise GainRefused(config.source, key, str(exc)) from None

@@ -23,8 +23,7 @@ from typing import Any
 import numpy as np
 
 from gpcd.config import Config, parse
-from gpcd.configreader import ConfigError
-from gpcd.gpc import UnstableGainError
+from gpcd.design import GainRefused
 
 PARAMETERS: dict[str, str] = {
     "inertia_error": "ΔI of eq (14) in the plant, a fraction (sim.inertia_error)",
@@ -38,6 +37,17 @@ PARAMETERS: dict[str, str] = {
 """The parameters a sweep can vary, with what each sets."""
 
 GAIN_REFUSED = "gain refused"
+
+
+BOUNDS: dict[str, tuple[float, float]] = {
+    "inertia_error": (-1.0, math.inf),
+    "initial_tilt_deg": (-90.0, 90.0),
+    "torque_limit_nm": (0.0, math.inf),
+    "period_s": (0.0, 1.0),
+    "horizon": (0.0, 100_000.0),
+    "lambda": (0.0, math.inf),
+}
+"""Open-below, closed-above ranges of the swept values, as the config's own checks have them."""
 
 
 class SweepError(ValueError):
@@ -72,6 +82,10 @@ def parse_axis(text: str) -> Axis:
         raise SweepError(f"{text!r}: bad grid {spec!r}") from None
     if not values or not all(math.isfinite(v) for v in values):
         raise SweepError(f"{text!r}: the grid must be finite numbers")
+    low, high = BOUNDS.get(name, (-math.inf, math.inf))
+    outside = [v for v in values if not low < v <= high]
+    if outside:
+        raise SweepError(f"{text!r}: {name} must be in ({low:g}, {high:g}], not {outside[0]:g}")
     return Axis(name, values)
 
 
@@ -137,8 +151,8 @@ def simulate_point(base: Config, x_name: str, y_name: str, duration_s: float, in
     config = replace(config, sim=replace(config.sim, seed=seed))
     try:
         s = simulate.run(config, duration_s).summary
-    except (UnstableGainError, ConfigError):
-        # gain_for names a refused gain as a ConfigError of the config; here it is a result.
+    except GainRefused:
+        # a point whose gain the design refuses is a result of the sweep, not an error
         return Point(index, x, y, seed, False, GAIN_REFUSED, None, math.nan, math.nan, math.nan)
     return Point(index, x, y, seed, s.stable, s.fault, s.settling_time_s, s.final_tilt_deg,
                  s.peak_torque_nm, s.peak_wheel_speed_rad_s)

@@ -97,3 +97,17 @@ def test_calibrate_refuses_a_run_that_never_ran(tmp_path: Path) -> None:
     with pytest.raises(CalibrationError):
         steady_rows(read_telemetry(csv), 0.0)
     assert main(["calibrate", str(csv)]) == 2
+
+
+def test_the_kalman_loop_ratio_of_a_rig_config_runs_on_sim_drivers() -> None:
+    """A rig config (serial, counter, DAC kinds) with a Kalman estimator: the loop's drift ratio
+    is still found, by simulating the same loop on the sim drivers."""
+    from dataclasses import replace
+
+    from gpcd.calibrate import simulated_drift_per_degree
+    from gpcd.config import load
+
+    rig = load(Path(__file__).resolve().parent.parent / "config" / "rig.yaml")
+    rig = replace(rig, estimator=replace(rig.estimator, kind="kalman"))
+    ratio = simulated_drift_per_degree(rig, duration_s=10.0)
+    assert -200.0 < ratio < -50.0  # rad/s per degree: the order of −K0/K2 (−114 for differences)

@@ -13,6 +13,7 @@ import pytest
 from gpcd import simulate
 from gpcd.cli import main
 from gpcd.config import parse
+from gpcd.configreader import ConfigError
 from gpcd.sweep import (
     GAIN_REFUSED,
     Axis,
@@ -136,3 +137,18 @@ def test_sweep_command_on_a_dask_scheduler(capsys: pytest.CaptureFixture[str]) -
     summary = json.loads(capsys.readouterr().out)
     assert summary["points"] == 2 and summary["stable_points"] == 1
 
+
+
+def test_swept_values_are_bounded_like_the_config() -> None:
+    """A grid reaching a value the config would refuse is refused before anything runs."""
+    for bad in ("inertia_error=-1.5:0:3", "period_s=-0.01,0.01", "lambda=-5,40",
+                "torque_limit_nm=-1:1:3"):
+        with pytest.raises(SweepError, match="must be in"):
+            parse_axis(bad)
+
+
+def test_a_config_on_real_drivers_is_an_error_not_a_refused_gain(tmp_path: Path) -> None:
+    rig = (Path(__file__).resolve().parent.parent / "config" / "rig.yaml").read_text()
+    with ThreadPoolExecutor(1) as pool, pytest.raises(ConfigError, match="kind: sim"):
+        run_sweep(rig, "rig.yaml", parse_axis("lambda=40"), parse_axis("horizon=40"), 1.0,
+                  executor=pool, workers=1)
