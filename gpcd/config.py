@@ -27,6 +27,8 @@ ROLES = ("inclinometer", "encoder", "motor")
 
 
 CONTROLLER_KINDS = ("gpc", "lqr")
+MAX_HORIZON = 100_000
+"""A horizon beyond this is a typo, not a design: the gain's recursion would take minutes."""
 ESTIMATOR_KINDS = ("difference", "filtered", "kalman")
 SENSOR_KINDS = ("ideal", "realistic")
 DISTURBANCE_KINDS = ("impulse", "constant", "mass")
@@ -253,7 +255,7 @@ def _controller(s: Section) -> ControllerConfig:
     return ControllerConfig(
         kind=s.choice("kind", d.kind, CONTROLLER_KINDS),
         period_s=s.number("period_s", d.period_s, above=0.0, maxval=1.0),
-        horizon=s.integer("horizon", d.horizon, minval=1),
+        horizon=s.integer("horizon", d.horizon, minval=1, maxval=MAX_HORIZON),
         lambda_=s.number("lambda", d.lambda_, above=0.0),
         terminal_weight=s.numbers("terminal_weight", d.terminal_weight, lengths=(3, 4), minval=0.0),
     )

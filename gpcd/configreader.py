@@ -71,6 +71,16 @@ def _is_number(value: Any) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def _is_finite_number(value: Any) -> bool:
+    """A finite int or float; an int too large for a float (YAML allows 400 digits) is not."""
+    if not _is_number(value):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
 class Section:
     """One mapping of a config file, read key by key.
 
@@ -118,7 +128,7 @@ class Section:
     ) -> float:
         """A finite real number within the given bounds (``above``/``below`` are strict)."""
         value = self.raw(name, default)
-        if not _is_number(value) or not math.isfinite(value):
+        if not _is_finite_number(value):
             raise self.error(name, f"must be a finite number, not {_show(value)}")
         value = float(value)
         if minval is not None and value < minval:
@@ -190,7 +200,7 @@ class Section:
         """A list of finite numbers whose length is one of ``lengths``."""
         value = self.raw(name, list(default))
         if (not isinstance(value, (list, tuple)) or len(value) not in lengths
-                or not all(_is_number(v) and math.isfinite(v) for v in value)):
+                or not all(_is_finite_number(v) for v in value)):
             want = " or ".join(str(n) for n in lengths)
             raise self.error(name, f"must be a list of {want} numbers, not {_show(value)}")
         if minval is not None and any(v < minval for v in value):

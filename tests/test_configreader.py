@@ -139,3 +139,12 @@ def test_config_error_pickles_whole() -> None:
     assert isinstance(back, ConfigError)
     assert (back.source, back.key, back.reason) == ("f.yaml", "controller.horizon", "too short")
     assert str(back) == "f.yaml: controller.horizon: too short"
+
+
+def test_an_integer_too_large_for_a_float_is_refused_not_a_traceback() -> None:
+    huge = int("9" * 401)
+    s = Section("f.yaml", "plant", {"m1": huge, "w": [1, 1, huge]})
+    with pytest.raises(ConfigError, match="plant.m1: must be a finite number"):
+        s.number("m1", 1.0)
+    with pytest.raises(ConfigError, match="plant.w: must be a list of 3 numbers"):
+        s.numbers("w", (1.0, 1.0, 1.0), lengths=(3,))
