@@ -3,7 +3,8 @@
 Rows of eq (1) subtracted: ``I' θ̈1 = m̄l g sin θ1 + C1 − C2`` and ``θ̈2 = C2/i2 − θ̈1``, with
 I' = I (1 + ΔI) — the inertia error of eq (14), applied to the plant only, never to the model the
 gain is designed on. Pure Python floats: for a 4-state system they are several times faster than
-numpy arrays, and the integrator allocates no containers.
+numpy arrays, and the integrator keeps no state but floats (each stage's pair of accelerations is
+a short-lived tuple, freed at once).
 """
 
 from __future__ import annotations

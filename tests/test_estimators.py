@@ -106,8 +106,17 @@ def test_kalman_model_is_eq3_with_the_wheel_angle_appended() -> None:
     design = kalman_design(plant, 0.01, 0.1, 1e-3, 1e-3)
     np.testing.assert_allclose(design.a[:3, :3], a_d, rtol=1e-12)
     np.testing.assert_allclose(design.b[:3], b_d, rtol=1e-12)
-    # θ2(k+1) = θ2(k) + ∫ θ̇2: row 4 of the exponential integrates row 3.
-    assert design.a[3, 2] == pytest.approx(0.01, rel=1e-3)
+    # the whole 4-state model (θ2 appended, θ̇2 integrated into it) against scipy's ZOH of the
+    # continuous model written out here
+    from scipy.signal import cont2discrete
+
+    inertia, i2 = plant.inertia, plant.i2
+    a_gl = plant.ml * plant.g / inertia
+    a_c = np.array([[0, 1, 0, 0], [a_gl, 0, 0, 0], [-a_gl, 0, 0, 0], [0, 0, 1, 0]], float)
+    b_c = np.array([[0], [-1 / inertia], [(inertia + i2) / (inertia * i2)], [0]])
+    a4, b4, *_ = cont2discrete((a_c, b_c, np.eye(4), np.zeros((4, 1))), 0.01, method="zoh")
+    np.testing.assert_allclose(design.a, a4, rtol=1e-10, atol=1e-14)
+    np.testing.assert_allclose(design.b.reshape(4, -1)[:, :1], b4, rtol=1e-10, atol=1e-14)
 
 
 def test_kalman_converges_to_the_state_of_a_noise_free_model_trajectory() -> None:
