@@ -9,6 +9,7 @@ reading, stamped on arrival with the loop's clock. The mounting: θ1 = sign × (
 from __future__ import annotations
 
 import math
+import os
 from typing import Any
 
 import serial
@@ -79,7 +80,12 @@ class SerialInclinometer(Inclinometer):
         self.sample = Sample()
         self.samples = 0
         self.write_timeouts = 0
+        self.short_writes = 0
         self.serial: serial.SerialBase | None = None
+        self.fd = -1
+        """The descriptor of a posix port, written directly: pyserial 3.5's posix ``write``
+        retries EAGAIN forever when ``write_timeout`` is 0, so a full transmit buffer would hang
+        the loop."""
 
     @classmethod
     def from_options(cls, options: Section, ctx: DriverContext) -> SerialInclinometer:
@@ -115,25 +121,39 @@ class SerialInclinometer(Inclinometer):
                 # ptys and some USB adapters have no ASYNC_LOW_LATENCY: optional by design.
                 self.low_latency_active = False
         ser.reset_input_buffer()
+        fd = getattr(ser, "fd", None)
+        if isinstance(fd, int) and fd >= 0:
+            os.set_blocking(fd, False)
+            self.fd = fd
         self.serial = ser
 
     def close(self) -> None:
         if self.serial is not None:
             self.serial.close()
             self.serial = None
+            self.fd = -1
 
     def poll(self) -> Sample | None:
         ser = self.serial
         if ser is None or self.fault_reason is not None:
             return None
         try:
-            if self.request:
-                try:
-                    ser.write(self.request)
-                except serial.SerialTimeoutException:
-                    # A full transmit buffer is back-pressure, not a lost device: the
-                    # sensor timeout decides if the answers stop.
-                    self.write_timeouts += 1
+            request = self.request
+            if request:
+                # A full transmit buffer (a stopped reader, XOFF, a slow baud) is back-pressure,
+                # not a lost device: the request is dropped and the sensor timeout decides if
+                # the answers stop.
+                if self.fd >= 0:
+                    try:
+                        if os.write(self.fd, request) < len(request):
+                            self.short_writes += 1
+                    except BlockingIOError:
+                        self.write_timeouts += 1
+                else:
+                    try:
+                        ser.write(request)
+                    except serial.SerialTimeoutException:
+                        self.write_timeouts += 1
             waiting = ser.in_waiting
             if not waiting:
                 return None
@@ -156,4 +176,5 @@ class SerialInclinometer(Inclinometer):
     def counters(self) -> dict[str, int]:
         return {"samples": self.samples, "frames": self.scanner.frames,
                 "bad_bytes": self.bad_bytes, "write_timeouts": self.write_timeouts,
+                "short_writes": self.short_writes,
                 "low_latency": int(self.low_latency_active)}

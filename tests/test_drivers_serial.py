@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 import time
 import tty
 from collections.abc import Iterator
@@ -109,6 +110,31 @@ def test_request_response_sensor_gets_its_poll_bytes(pty: tuple[int, str]) -> No
         settle()
         s = drv.poll()
         assert s is not None and s.value == pytest.approx(math.radians(0.5))
+
+
+def test_a_full_transmit_buffer_drops_requests_instead_of_hanging(pty: tuple[int, str]) -> None:
+    master, port = pty
+    drv = serial_on(port, poll=" ".join(["A5"] * 64))
+    drv.open()
+    polls = 0
+
+    def run() -> None:
+        nonlocal polls
+        # The master is never read: the pty's buffer fills within a few hundred requests.
+        for polls in range(1, 5001):  # noqa: B007 - read by the test after the thread ends
+            drv.poll()
+
+    worker = threading.Thread(target=run, daemon=True)
+    worker.start()
+    worker.join(60.0)  # a hang detector, not a timing threshold: the polls take milliseconds
+    hung = worker.is_alive()
+    if hung:
+        os.close(master)  # the stuck write fails with EIO and the thread ends
+    worker.join(5.0)
+    drv.close()
+    assert not hung, f"poll() blocked on a full transmit buffer after {polls} polls"
+    assert polls == 5000 and drv.fault_reason is None
+    assert drv.counters()["write_timeouts"] > 4000
 
 
 def test_mounting_offset_and_sign_on_loop_url() -> None:
