@@ -178,6 +178,10 @@ class BinaryScanner:
         self.bad_bytes = 0
         self.frames = 0
 
+    def reset(self) -> None:
+        """Forget the unfinished frame (the port was reopened)."""
+        self.buffer.clear()
+
     def feed(self, data: bytes) -> float | None:
         fmt = self.fmt
         buf = self.buffer
@@ -215,7 +219,11 @@ DEFAULT_PATTERN = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"
 """The first number on a line."""
 
 MAX_LINE = 256
-"""Bytes without a newline after which the line is garbage: a wrong baudrate, or binary data."""
+"""Bytes in a line at most (without its newline): a longer one is garbage, a wrong baudrate or
+binary data, never a reading."""
+
+_NOT_TEXT = re.compile(rb"[^\t\r\x20-\x7e]")
+"""A byte no ASCII sensor sends: a line holding one is noise or a wrong baudrate."""
 
 
 def decode_ascii(pattern: re.Pattern[bytes], line: bytes | bytearray) -> float | None:
@@ -247,17 +255,26 @@ def compile_pattern(text: str | None) -> re.Pattern[bytes]:
 class LineScanner:
     """Readings per line in a byte stream fed piecewise; keeps the newest, counts bad bytes.
 
-    A line that does not parse costs its length and newline; an overlong line without a
-    newline is dropped as garbage.
+    A line is trusted only from its beginning: after :meth:`reset` (the port's opening, which
+    usually lands mid-line) and after an overlong line the scanner is out of sync and discards
+    everything through the next newline. A line that does not parse, is longer than
+    :data:`MAX_LINE` or holds bytes outside printable ASCII (plus tab and CR) costs its length
+    and newline.
     """
 
-    __slots__ = ("pattern", "buffer", "bad_bytes", "frames")
+    __slots__ = ("pattern", "buffer", "bad_bytes", "frames", "in_sync")
 
     def __init__(self, pattern: re.Pattern[bytes]) -> None:
         self.pattern = pattern
         self.buffer = bytearray()
         self.bad_bytes = 0
         self.frames = 0
+        self.in_sync = False
+
+    def reset(self) -> None:
+        """Forget the unfinished line; the next bytes may start anywhere in a line."""
+        self.buffer.clear()
+        self.in_sync = False
 
     def feed(self, data: bytes) -> float | None:
         buf = self.buffer
@@ -268,17 +285,25 @@ class LineScanner:
             j = buf.find(b"\n", i)
             if j < 0:
                 break
-            line = buf[i:j].rstrip(b"\r")
-            if line:
-                value = decode_ascii(self.pattern, line)
-                if value is None:
-                    self.bad_bytes += j + 1 - i
-                else:
-                    newest = value
-                    self.frames += 1
+            if not self.in_sync:
+                self.bad_bytes += j + 1 - i
+                self.in_sync = True
+            elif j - i > MAX_LINE or _NOT_TEXT.search(buf, i, j) is not None:
+                self.bad_bytes += j + 1 - i
+            else:
+                line = buf[i:j].rstrip(b"\r")
+                if line:
+                    value = decode_ascii(self.pattern, line)
+                    if value is None:
+                        self.bad_bytes += j + 1 - i
+                    else:
+                        newest = value
+                        self.frames += 1
             i = j + 1
         del buf[:i]
         if len(buf) > MAX_LINE:
+            # The rest of this line, when its newline comes, is no reading either.
             self.bad_bytes += len(buf)
             buf.clear()
+            self.in_sync = False
         return newest

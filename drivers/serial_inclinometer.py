@@ -121,6 +121,7 @@ class SerialInclinometer(Inclinometer):
                 # ptys and some USB adapters have no ASYNC_LOW_LATENCY: optional by design.
                 self.low_latency_active = False
         ser.reset_input_buffer()
+        self.scanner.reset()
         fd = getattr(ser, "fd", None)
         if isinstance(fd, int) and fd >= 0:
             os.set_blocking(fd, False)

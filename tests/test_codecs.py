@@ -135,12 +135,67 @@ def test_ascii_lines() -> None:
     assert encode_ascii(-1.5) == b"-1.500\r\n"
     assert encode_ascii(2.25, decimals=1) == b"2.2\r\n"  # round half to even, as printf
     scanner = LineScanner(default)
-    assert scanner.feed(b"1.5\r\njunk\r\n2.") == 1.5
+    assert scanner.feed(b"\r\n1.5\r\njunk\r\n2.") == 1.5
     assert scanner.feed(b"5\r\n") == 2.5
     assert scanner.frames == 2
-    assert scanner.bad_bytes == len(b"junk\r\n")
+    assert scanner.bad_bytes == len(b"\r\njunk\r\n")
     assert scanner.feed(b"x" * 300) is None
-    assert scanner.bad_bytes == len(b"junk\r\n") + 300 and not scanner.buffer
+    assert scanner.bad_bytes == len(b"\r\njunk\r\n") + 300 and not scanner.buffer
+
+
+def synced(scanner: LineScanner) -> LineScanner:
+    """``scanner`` past the partial line it starts in, its bad bytes counted from here."""
+    assert scanner.feed(b"\n") is None
+    assert scanner.in_sync and scanner.bad_bytes == 1
+    scanner.bad_bytes = 0
+    return scanner
+
+
+def test_ascii_first_line_after_open_is_discarded() -> None:
+    # The port opens in the middle of "-12.345\r\n": its tail would read as 2.345.
+    scanner = LineScanner(compile_pattern(None))
+    assert scanner.feed(b"2.345\r\n") is None
+    assert scanner.bad_bytes == len(b"2.345\r\n")
+    assert scanner.feed(b"-12.345\r\n") == -12.345
+    scanner.reset()  # the port reopened
+    assert scanner.feed(b"45\r\n-1.0\r\n") == -1.0
+    assert scanner.bad_bytes == len(b"2.345\r\n45\r\n") and scanner.frames == 2
+
+
+def test_ascii_rest_of_an_overlong_line_is_discarded() -> None:
+    scanner = synced(LineScanner(compile_pattern(None)))
+    assert scanner.feed(b"x" * 300) is None
+    assert not scanner.buffer
+    assert scanner.feed(b"x 7\n") is None  # the end of the dropped line, not a reading
+    assert scanner.bad_bytes == 300 + len(b"x 7\n")
+    assert scanner.feed(b"8.5\n") == 8.5
+
+
+def test_ascii_terminated_overlong_line_is_rejected() -> None:
+    scanner = synced(LineScanner(compile_pattern(None)))
+    line = b"a" * 997 + b" 7\n"
+    assert scanner.feed(line + b"1.25\n") == 1.25
+    assert scanner.bad_bytes == len(line) and scanner.frames == 1
+    scanner = synced(LineScanner(compile_pattern(None)))
+    assert scanner.feed(b"a" * 250 + b" 7\n") == 7.0  # MAX_LINE bytes: still a line
+
+
+def test_ascii_lines_with_binary_bytes_are_rejected() -> None:
+    scanner = synced(LineScanner(compile_pattern(None)))
+    assert scanner.feed(b"\x81\x027.5\r\n\t-3.0\r\n") == -3.0
+    assert scanner.bad_bytes == len(b"\x81\x027.5\r\n") and scanner.frames == 1
+
+
+def test_ascii_random_bytes_give_no_readings() -> None:
+    # A wrong baudrate: bytes with newlines among them, but no sensor's lines.
+    rng = random.Random(7)
+    scanner = LineScanner(compile_pattern(None))
+    readings = 0
+    for _ in range(200):
+        if scanner.feed(bytes(rng.randrange(256) for _ in range(64))) is not None:
+            readings += 1
+    assert readings == 0 and scanner.frames == 0
+    assert scanner.bad_bytes + len(scanner.buffer) == 200 * 64
 
 
 @pytest.mark.parametrize("floor,ceiling", [(0, 255), (0, 65535), (0, 2**32 - 1), (0, 999),

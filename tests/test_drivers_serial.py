@@ -157,7 +157,7 @@ def test_ascii_pattern_picks_its_group() -> None:
     with drv:
         assert drv.serial is not None
         drv.serial.write_timeout = None  # the test's own writes into the loop may wait
-        drv.serial.write(b"T=25.0 P=-7.125\r\n")
+        drv.serial.write(b"125\r\nT=25.0 P=-7.125\r\n")  # opened mid-line
         s = drv.poll()
         assert s is not None and s.value == pytest.approx(math.radians(-7.125))
 
