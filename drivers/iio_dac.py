@@ -2,13 +2,14 @@
 
 ``path`` is ``/sys/bus/iio/devices/iio:deviceX/out_voltageN_raw``. IIO's convention:
 millivolts = (raw + offset) × scale, with the scale from ``out_voltageN_scale`` or the shared
-``out_voltage_scale`` and the offset from ``out_voltageN_offset`` (0 when absent); either may be
-given in the config instead. Command volts = torque / motor.torque_per_volt × motor.sign; behind
-an amplifier of ``amplifier_gain`` (drive volts per DAC volt) centred on ``zero_raw`` — a
-unipolar DAC level-shifted to ± — the DAC's millivolts are mV(zero_raw) + 1000 × volts / gain.
-The raw value is rounded and clamped to ``raw_range``; ``zero()`` writes zero_raw (by default
-the raw of 0 V). One ``pwrite`` per cycle on a kept descriptor. A channel whose
-``out_voltageN_powerdown`` reads 1 is refused at open: an output that is off is not 0 V.
+``out_voltage_scale`` and the offset from ``out_voltageN_offset`` or the shared
+``out_voltage_offset`` (0 when absent); either may be given in the config instead. Command
+volts = torque / motor.torque_per_volt × motor.sign; behind an amplifier of ``amplifier_gain``
+(drive volts per DAC volt) centred on ``zero_raw`` — a unipolar DAC level-shifted to ± — the
+DAC's millivolts are mV(zero_raw) + 1000 × volts / gain. The raw value is rounded and clamped
+to ``raw_range``; ``zero()`` writes zero_raw (by default the raw of 0 V). One ``pwrite`` per
+cycle on a kept descriptor. A channel whose ``out_voltageN_powerdown`` reads 1 is refused at
+open: an output that is off is not 0 V.
 """
 
 from __future__ import annotations
@@ -100,7 +101,7 @@ class IioDac(MotorOutput):
                 raise DriverError(f"motor: no usable out_voltage{n}_scale or out_voltage_scale "
                                   f"beside {self.path}: set drivers.motor.scale [mV per LSB]")
         if self.offset is None:
-            self.offset = self._attribute(f"out_voltage{n}_offset") or 0.0
+            self.offset = self._attribute(f"out_voltage{n}_offset", "out_voltage_offset") or 0.0
         if self.zero_raw_option is None:
             self.zero_raw = raw_for_millivolts(0.0, self.scale, self.offset, self.lo, self.hi)
         else:

@@ -61,6 +61,21 @@ def test_bipolar_dac_with_offset(tmp_path: Path) -> None:
         assert drv.counters()["writes"] == 5
 
 
+def test_shared_offset_when_the_channel_has_none(tmp_path: Path) -> None:
+    # The IIO ABI allows out_voltage_offset shared by all channels, as out_voltage_scale.
+    path = iio_dir(tmp_path, {"out_voltage_scale": "4.8828125", "out_voltage_offset": "-2048"})
+    with dac(path) as drv:
+        drv.zero()
+        assert raw_of(path) == 2048
+        drv.write(0.5)
+        assert raw_of(path) == 2048 + 410
+    # The channel's own offset wins over the shared one.
+    (path.parent / "out_voltage1_offset").write_text("-1000\n")
+    with dac(path) as drv:
+        drv.zero()
+        assert raw_of(path) == 1000
+
+
 def test_shared_scale_sign_and_unipolar_zero(tmp_path: Path) -> None:
     # A unipolar 0–2.5 V DAC behind an amplifier: drive volts = 8 × (DAC volts − 1.25).
     path = iio_dir(tmp_path, {"out_voltage_scale": "0.6103515625"})  # 2500 mV / 4096
