@@ -11,6 +11,8 @@ write zero after a SIGKILL or a kernel crash. The node's heartbeat is watched as
 
 from __future__ import annotations
 
+import math
+
 import can
 
 from drivers.base import DriverContext, MotorOutput
@@ -69,10 +71,11 @@ class CanMotor(MotorOutput):
 
     def setpoint(self, torque_nm: float) -> int:
         """The drive units (mA or ‰) for ``torque_nm``, clamped to the RPDO field."""
-        if torque_nm != torque_nm:  # NaN commands nothing
+        if not math.isfinite(torque_nm):  # NaN or ±inf: a broken command, not a full-scale one
             return 0
-        value = round(torque_nm * self.units_per_nm)
-        return self.lo if value < self.lo else self.hi if value > self.hi else value
+        # Clamped as a float first: round() of a product that overflowed to ±inf raises.
+        value = torque_nm * self.units_per_nm
+        return self.lo if value <= self.lo else self.hi if value >= self.hi else round(value)
 
     def write(self, torque_nm: float) -> None:
         link = self.link

@@ -26,9 +26,10 @@ _CHANNEL = re.compile(r"^out_voltage(\d+)_raw$")
 
 
 def raw_for_millivolts(millivolts: float, scale: float, offset: float, lo: int, hi: int) -> int:
-    """The raw code for ``millivolts`` under IIO's mV = (raw + offset) × scale, clamped."""
-    raw = round(millivolts / scale - offset)
-    return lo if raw < lo else hi if raw > hi else raw
+    """The raw code for ``millivolts`` (not NaN) under IIO's mV = (raw + offset) × scale,
+    clamped; clamped as a float first, so ±inf is a limit rather than an OverflowError."""
+    raw = millivolts / scale - offset
+    return lo if raw <= lo else hi if raw >= hi else round(raw)
 
 
 def millivolts_for_raw(raw: int, scale: float, offset: float) -> float:
@@ -126,7 +127,7 @@ class IioDac(MotorOutput):
 
     def raw_for_torque(self, torque_nm: float) -> int:
         """The raw code commanding ``torque_nm`` (after open, which fixes scale and offset)."""
-        if torque_nm != torque_nm:  # NaN: never reaches the DAC as anything but zero
+        if not math.isfinite(torque_nm):  # NaN or ±inf: a broken command, not a full-scale one
             return self.zero_raw
         volts = torque_nm * self.volts_per_nm
         mv = self.zero_mv + volts * self.mv_per_volt

@@ -216,6 +216,12 @@ def test_motor_current_mode_setpoints_byte_exact(channel: str, node: can.BusABC)
         assert bytes(rpdo(node).data) == b"\x00\x00"
         drv.write(float("nan"))
         assert bytes(rpdo(node).data) == b"\x00\x00"
+        for torque in (float("inf"), float("-inf")):
+            drv.write(torque)  # never raises in the loop
+            assert bytes(rpdo(node).data) == b"\x00\x00"
+        drv.write(1e308)  # finite, but its milliamperes overflow to inf
+        assert bytes(rpdo(node).data) == canopen.encode_int(-32768, "int16")
+        assert drv.setpoint(-1e308) == 32767
 
 
 def test_motor_torque_mode_int32_at_offset(channel: str, node: can.BusABC) -> None:

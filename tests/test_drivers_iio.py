@@ -42,6 +42,22 @@ def test_iio_convention_round_trips() -> None:
     assert raw_for_millivolts(1250.0, 2.5, -500, 0, 4095) == 1000
     assert raw_for_millivolts(1e9, 2.5, 0, 0, 4095) == 4095
     assert raw_for_millivolts(-1e9, 2.5, 0, 0, 4095) == 0
+    assert raw_for_millivolts(float("inf"), 2.5, 0, 0, 4095) == 4095
+    assert raw_for_millivolts(float("-inf"), 2.5, 0, 0, 4095) == 0
+
+
+def test_non_finite_torque_is_the_zero_code_and_huge_torque_saturates(tmp_path: Path) -> None:
+    path = iio_dir(tmp_path, {"out_voltage1_scale": "4.8828125", "out_voltage1_offset": "-2048"})
+    with dac(path) as drv:
+        for torque in (float("inf"), float("-inf"), float("nan")):
+            drv.write(100.0)
+            drv.write(torque)  # never raises in the loop
+            assert raw_of(path) == 2048, torque
+        drv.write(1e308)  # finite, but its millivolts overflow to inf
+        assert raw_of(path) == 4095
+        drv.write(-1e308)
+        assert raw_of(path) == 0
+        assert drv.fault_reason is None
 
 
 def test_bipolar_dac_with_offset(tmp_path: Path) -> None:
