@@ -18,6 +18,14 @@ from drivers.base import Clock, DriverContext, DriverError, Sample, WheelEncoder
 from drivers.unwrap import Unwrapper
 from gpcd.configreader import Section
 
+COUNT_MODES = ("normal", "range limit", "non-recycle", "modulo-n",
+               "interrupt on terminal count", "hardware retriggerable one-shot",
+               "rate generator", "square wave mode", "software triggered strobe",
+               "hardware triggered strobe")
+"""The kernel's count_mode strings (drivers/counter/counter-sysfs.c, documented in
+Documentation/ABI/testing/sysfs-bus-counter): a value outside them is a typo or a kernel newer
+than this list, and either would silently lose the pinned-at-a-limit fault."""
+
 LIMITED_MODES = ("range limit", "non-recycle")
 """count_mode values in which the count stops at floor / ceiling instead of wrapping."""
 
@@ -48,7 +56,8 @@ class CounterEncoder(WheelEncoder):
         floor = options.optional_integer("floor", minval=0)
         if ceiling is not None and floor is not None and ceiling <= floor:
             raise options.error("ceiling", f"must be above floor ({floor}), not {ceiling}")
-        mode = options.optional_string("count_mode")
+        mode = (options.choice("count_mode", "normal", COUNT_MODES)
+                if options.has("count_mode") else None)
         return cls(path, counts, ctx.clock, sign=options.sign("sign"), ceiling=ceiling,
                    floor=floor, count_mode=mode)
 
@@ -74,7 +83,13 @@ class CounterEncoder(WheelEncoder):
     def open(self) -> None:
         ceiling = self.ceiling if self.ceiling is not None else self._sibling_int("ceiling")
         floor = self.floor if self.floor is not None else (self._sibling_int("floor") or 0)
-        mode = self.count_mode if self.count_mode is not None else self._sibling("count_mode")
+        mode = self.count_mode
+        if mode is None:
+            mode = self._sibling("count_mode")
+            if mode is not None and mode not in COUNT_MODES:
+                raise DriverError(f"encoder: {Path(self.path).parent / 'count_mode'} holds "
+                                  f"{mode!r}, not one of {', '.join(COUNT_MODES)}: set "
+                                  "drivers.encoder.count_mode to the mode the counter is in")
         if ceiling is None:
             raise DriverError(f"encoder: no ceiling beside {self.path}: set drivers.encoder."
                               "ceiling (the largest count, e.g. 65535 for 16 bits)")

@@ -108,6 +108,24 @@ def test_pinned_at_a_limit_is_a_fault(tmp_path: Path, mode: str) -> None:
         assert mode in drv.fault_reason
 
 
+def test_count_mode_is_checked_against_the_kernels_list(tmp_path: Path) -> None:
+    path = counter_dir(tmp_path, 30000, ceiling=60000, mode="modulo-n")
+    with pytest.raises(ConfigError) as info:
+        encoder(path, count_mode="range-limit")  # a typo would lose the pinned-at-limit fault
+    assert info.value.key == "drivers.encoder.count_mode"
+    with encoder(path, count_mode="range limit") as drv:  # the config overrides the file
+        set_count(path, 60000)
+        assert drv.poll() is None and drv.fault_reason is not None
+    with encoder(path) as drv:  # modulo-n wraps
+        assert drv.poll() is not None and drv.limited is False
+    (path.parent / "count_mode").write_text("range_limit\n")
+    with pytest.raises(DriverError, match="count_mode holds 'range_limit'.*drivers.encoder"):
+        encoder(path).open()
+    (path.parent / "count_mode").write_text("hardware retriggerable one-shot\n")
+    with encoder(path) as drv:
+        assert drv.count_mode == "hardware retriggerable one-shot"
+
+
 def test_unparsable_count_is_bad_bytes_not_a_sample(tmp_path: Path) -> None:
     path = counter_dir(tmp_path, 10)
     with encoder(path) as drv:
