@@ -61,6 +61,7 @@ class CanLink:
         self.error_frames = 0
         self.error_passive = 0
         self.received = 0
+        self.foreign = 0
         self.send_failures = 0
         self.consecutive_send_failures = 0
 
@@ -112,6 +113,11 @@ class CanLink:
                 if self.fault_reason is not None:
                     return
                 continue
+            if msg.is_extended_id:
+                # CANopen uses 11-bit identifiers only: a 29-bit 0x181 or 0x703 on a shared
+                # bus (J1939, a vendor protocol) is another protocol's frame, not our PDO.
+                self.foreign += 1
+                continue
             for handler in handlers.get(msg.arbitration_id, ()):
                 handler(msg, now)
 
@@ -146,7 +152,8 @@ class CanLink:
         self.consecutive_send_failures = 0
 
     def counters(self) -> dict[str, int]:
-        return {"received": self.received, "error_frames": self.error_frames,
+        return {"received": self.received, "foreign": self.foreign,
+                "error_frames": self.error_frames,
                 "error_passive": self.error_passive, "send_failures": self.send_failures}
 
 

@@ -113,6 +113,25 @@ def test_cia406_encoder_wraps_at_its_measuring_range(channel: str, node: can.Bus
         assert drv.bad_bytes == 2
 
 
+def test_extended_id_frames_are_not_canopen(channel: str, node: can.BusABC) -> None:
+    clock = VirtualClock()
+    with encoder(channel, clock, heartbeat_timeout_s=0.1) as drv:
+        position(node, 1000)
+        s = drv.poll()
+        assert s is not None
+        base = s.value
+        # Another protocol's 29-bit frames whose IDs look like our TPDO and heartbeat.
+        for cob_id, data in ((canopen.TPDO1 + NODE, canopen.encode_int(5000, "int32")),
+                             (canopen.HEARTBEAT + NODE, canopen.encode_heartbeat(0x00))):
+            node.send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=True))
+        assert drv.poll() is None
+        assert drv.heartbeat.beats == 0 and drv.fault_reason is None
+        assert drv.counters()["foreign"] == 2
+        position(node, 1001)
+        s = drv.poll()
+        assert s is not None and s.value - base == pytest.approx(2 * math.pi / 4000)
+
+
 def test_heartbeat_loss_is_a_fault(channel: str, node: can.BusABC) -> None:
     clock = VirtualClock()
     with encoder(channel, clock, heartbeat_timeout_s=0.1) as drv:
