@@ -14,6 +14,8 @@ import gc
 import math
 import os
 import signal
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
@@ -21,7 +23,7 @@ from typing import Any
 
 import structlog
 
-from drivers.base import DriverContext
+from drivers.base import DriverContext, DriverError
 from drivers.registry import Drivers, build_all
 from gpcd import faultlatch, logs, paths, rt
 from gpcd.clock import HeldClock
@@ -29,6 +31,7 @@ from gpcd.config import Config, DriverSpec
 from gpcd.control import ControlServer
 from gpcd.cycle import Cycle, make_step
 from gpcd.design import gain_for
+from gpcd.gpc import Gain
 from gpcd.loop import SPIN_NS, Loop, LoopStats, percentiles, sleep_then_spin
 from gpcd.pidfile import PidFile
 from gpcd.safety import FAULT, STATE_NAMES, STOPPING, Supervisor
@@ -45,10 +48,23 @@ RING_SECONDS = 10.0
 GC_INTERVAL_NS = 1_000_000_000
 
 
-@dataclass
+@dataclass(frozen=True)
 class Options:
     duration_s: float | None = None
     dry_run: bool = False
+
+
+class StopRequest:
+    """Why the daemon is stopping, or None. Set from signal handlers, so a plain attribute."""
+
+    __slots__ = ("reason",)
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+
+    def request(self, why: str) -> None:
+        if self.reason is None:
+            self.reason = why
 
 
 class ControlService:
@@ -58,7 +74,9 @@ class ControlService:
                  clock: Any, *, writer: CsvWriter | None, ring: TelemetryRing,
                  server: ControlServer | None, notifier: Notifier, state_dir: Path | None,
                  stats: LoopStats, end_ns: int | None = None,
-                 log: structlog.typing.FilteringBoundLogger | None = None) -> None:
+                 log: structlog.typing.FilteringBoundLogger | None = None,
+                 gain: Gain | None = None, stop: StopRequest | None = None,
+                 on_ready: Callable[[], None] | None = None) -> None:
         self.config = config
         self.drivers = drivers
         self.supervisor = supervisor
@@ -70,13 +88,18 @@ class ControlService:
         self.state_dir = state_dir
         self.stats = stats
         self.end_ns = end_ns
-        self.step = make_step(config, gain_for(config), supervisor)
+        self.step = make_step(config, gain if gain is not None else gain_for(config), supervisor)
         self.cycle_work = Cycle(drivers, self.step, config.motor.torque_per_volt, ring)
         self.period_ns = round(config.controller.period_s * 1e9)
+        self.stall_periods = max(1, math.ceil(config.safety.sensor_timeout_s
+                                              / config.controller.period_s))
         self.first_deadline_ns: int | None = None
-        self.stop_requested: str | None = None
-        """Why the daemon is stopping; set by a signal handler, so only a plain assignment."""
+        self.stop = stop if stop is not None else StopRequest()
+        self.on_ready = on_ready
         self.stop_announced = False
+        self.failure: BaseException | None = None
+        """The first exception caught in the cycle or the slack, logged once in the slack."""
+        self.failure_logged = False
         self.stopped = False
         self.last_state = supervisor.state
         self.ready = False
@@ -84,28 +107,55 @@ class ControlService:
         self.last_flush_ns = self.started_ns
         self.last_gc_ns = self.started_ns
         self.log = log if log is not None else logs.get()
+        self.failed_writer: CsvWriter | None = None
         self.step.reset(self.started_ns)
 
     # -- the cycle: no allocation of containers, no I/O but the drivers', no logging ----------
     def cycle(self, index: int, deadline_ns: int, wake_ns: int) -> None:
         if self.first_deadline_ns is None:
             self.first_deadline_ns = deadline_ns
-        if self.stop_requested is not None:
+        if self.stop.reason is not None:
             self.supervisor.stop()
         work = self.cycle_work
-        work.control(wake_ns)
+        try:
+            work.control(wake_ns)
+        except Exception as exc:  # a bug or a driver that raised: a fault, at zero, this cycle
+            self._cycle_failed(exc)
         work.record(index, (deadline_ns - self.first_deadline_ns) * 1e-9,
                     (wake_ns - deadline_ns) * 1e-3, (self.clock() - wake_ns) * 1e-3)
         if self.supervisor.state == STOPPING or (
-                self.stop_requested is not None and self.supervisor.state == FAULT):
+                self.stop.reason is not None and self.supervisor.state == FAULT):
             self.stopped = True
 
-    def on_overrun(self, in_row: int) -> None:
+    def _cycle_failed(self, exc: Exception) -> None:
+        self.supervisor.latch(f"internal error in the cycle: {exc!r}")
+        self.cycle_work.u_nm = 0.0
+        if self.failure is None:
+            self.failure = exc
+        try:
+            self.drivers.motor.zero()
+        except Exception:  # the fault is latched; the exit path zeroes again
+            pass
+
+    def on_overrun(self, in_row: int, skipped: int) -> None:
+        """Too many overruns in a row, or one stall as long as the sensor timeout, is a fault:
+        the motor held a stale command meanwhile."""
         if in_row > self.config.safety.max_overruns:
             self.supervisor.latch(f"{in_row} overruns in a row")
+        elif skipped >= self.stall_periods:
+            self.supervisor.latch(f"the loop stalled for {skipped} periods")
 
     # -- the slack: bounded slices, each checked against the time left -------------------------
     def slack(self, next_deadline_ns: int) -> bool:
+        try:
+            return self._slack(next_deadline_ns)
+        except Exception as exc:  # keep looping, at zero torque: status stays answerable
+            self.supervisor.latch(f"internal error in the slack: {exc!r}")
+            if self.failure is None:
+                self.failure = exc
+            return not self.stopped
+
+    def _slack(self, next_deadline_ns: int) -> bool:
         clock = self.clock
         budget_end = next_deadline_ns - SPIN_NS - SLACK_MARGIN_NS
         now = clock()
@@ -114,23 +164,33 @@ class ControlService:
             self.notifier.ready()
             self.log.info("running", state=self.supervisor.state_name,
                           period_s=self.config.controller.period_s)
+            if self.on_ready is not None:
+                self.on_ready()
         self.notifier.tick(now)
+        if self.failure is not None and not self.failure_logged:
+            self.failure_logged = True
+            self.log.error("internal error", error=repr(self.failure),
+                           exc_info=self.failure)
         if self.supervisor.state != self.last_state:
             self._state_changed()
-        if self.end_ns is not None and now >= self.end_ns and self.stop_requested is None:
-            self.stop_requested = "duration reached"
-        if self.stop_requested is not None and not self.stop_announced:
+        if self.end_ns is not None and now >= self.end_ns:
+            self.stop.request("duration reached")
+        if self.stop.reason is not None and not self.stop_announced:
             self.stop_announced = True
             self.notifier.stopping()
-            self.log.info("stopping", reason=self.stop_requested)
+            self.log.info("stopping", reason=self.stop.reason)
         if self.stopped:
             return False
         if self.writer is not None:
-            while clock() < budget_end and self.writer.drain(TELEMETRY_SLICE_ROWS):
-                pass
-            if now - self.last_flush_ns > 1_000_000_000 and clock() < budget_end:
-                self.writer.flush()
-                self.last_flush_ns = now
+            try:
+                while clock() < budget_end and self.writer.drain(TELEMETRY_SLICE_ROWS):
+                    pass
+                if now - self.last_flush_ns > 1_000_000_000 and clock() < budget_end:
+                    self.writer.flush()
+                    self.last_flush_ns = now
+            except OSError as exc:  # a full or vanished disk must not stop the balancing
+                self.log.error("telemetry stopped", path=str(self.writer.path), error=str(exc))
+                self.failed_writer, self.writer = self.writer, None
         if self.server is not None and clock() < budget_end:
             self.server.serve_once(now)
         if now - self.last_gc_ns > GC_INTERVAL_NS and clock() < budget_end:
@@ -155,8 +215,7 @@ class ControlService:
 
     def request_stop(self, why: str) -> None:
         """Stop after the next cycle, which runs at zero torque in state "stopping"."""
-        if self.stop_requested is None:
-            self.stop_requested = why
+        self.stop.request(why)
 
     # -- control-socket requests ---------------------------------------------------------------
     def handle(self, request: dict[str, Any]) -> dict[str, Any]:
@@ -179,6 +238,7 @@ class ControlService:
             if self.state_dir is not None:
                 faultlatch.clear(self.state_dir)
             self.step.reset(self.clock())
+            self.last_state = sup.state
             return {"ok": True, "state": sup.state_name}
         return {"ok": False, "error": f"unknown command {cmd!r}"}
 
@@ -211,20 +271,51 @@ class ControlService:
         }
 
 
-def _zero_all(drivers: Drivers) -> None:
-    """Zero the motor, whatever else has failed."""
+def _attempt(log: Any, what: str, action: Callable[[], object]) -> bool:
+    """Run one step of the exit path; a failure is logged and never skips the next step."""
     try:
-        drivers.motor.zero()
-    except Exception as exc:  # the process is ending: report, never skip the rest
-        logs.get().error("motor zero failed", error=str(exc))
+        action()
+        return True
+    except BaseException as exc:  # noqa: BLE001 - the process is ending: report, go on
+        log.error(f"{what} failed", error=repr(exc))
+        return False
 
 
-def run(config: Config, options: Options, on_ready: Any = None) -> int:
+def validate(config: Config) -> None:
+    """Everything :func:`run` refuses as bad input (ConfigError), without touching a device."""
+    gain_for(config)
+    build_all(DriverContext(config, time.monotonic_ns))
+
+
+def run(config: Config, options: Options) -> int:
     """Run the daemon in this process until stopped; returns the exit status (0, or 3 on fault).
 
-    Raises ConfigError / UnstableGainError (bad input, before anything is opened),
-    AlreadyRunning and DriverError (runtime failures).
+    Raises ConfigError (bad input, before anything is opened), AlreadyRunning and DriverError
+    (runtime failures). SIGTERM and SIGINT request a safe stop from the moment this is called
+    until the motor has been zeroed and everything closed.
     """
+    return run_detachable(config, options, None)
+
+
+def run_detachable(config: Config, options: Options,
+                   on_ready: Callable[[], None] | None) -> int:
+    """:func:`run`, calling ``on_ready`` once the first cycle has run (for ``--detach``)."""
+    stop = StopRequest()
+    names: dict[int, str] = {signal.SIGTERM: "SIGTERM", signal.SIGINT: "SIGINT"}
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        stop.request(names.get(signum, "signal"))
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return _run(config, options, stop, on_ready)
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _run(config: Config, options: Options, stop: StopRequest,
+         on_ready: Callable[[], None] | None) -> int:
     clock = HeldClock()
     # a loop stalled until the watchdog's SIGABRT leaves its Python stack in the journal
     faulthandler.enable()
@@ -233,21 +324,24 @@ def run(config: Config, options: Options, on_ready: Any = None) -> int:
             config.drivers, motor=DriverSpec("none", key=config.drivers.motor.key)))
     runtime = paths.runtime_dir(config.runtime)
     state = paths.state_dir(config.runtime)
-    gain_for(config)  # an unstable gain is refused before any device is touched
+    gain = gain_for(config)  # an unstable gain is refused before any device is touched
     drivers = build_all(DriverContext(config, clock))
     pidfile = PidFile(runtime / paths.PID_FILE)
     pidfile.acquire()
     log = logs.get()
-    opened = []
+    opened: list[Any] = []
     server: ControlServer | None = None
-    writer: CsvWriter | None = None
+    service: ControlService | None = None
     report: rt.RealtimeReport | None = None
     notifier = Notifier.from_environ()
+    status = EXIT_FAULT
     try:
         for d in drivers.all():
             d.open()
             opened.append(d)
         drivers.motor.zero()
+        if drivers.motor.fault_reason is not None:
+            raise DriverError(f"the motor cannot be zeroed: {drivers.motor.fault_reason}")
         latched = faultlatch.load(state)
         armed = config.safety.arming == "auto"
         supervisor = Supervisor(armed=armed, fault_reason=None if latched is None
@@ -256,59 +350,55 @@ def run(config: Config, options: Options, on_ready: Any = None) -> int:
         ring = TelemetryRing(max(64, round(RING_SECONDS / config.controller.period_s)),
                              with_truth=getattr(drivers.inclinometer, "truth", None) is not None)
         tpath = paths.telemetry_path(config.runtime.telemetry.path)
-        if tpath is not None:
-            writer = CsvWriter(tpath, ring, max_bytes=config.runtime.telemetry.max_bytes,
-                               keep=config.runtime.telemetry.keep)
+        writer = None if tpath is None else CsvWriter(
+            tpath, ring, max_bytes=config.runtime.telemetry.max_bytes,
+            keep=config.runtime.telemetry.keep)
         stats = LoopStats(period_ns)
         end_ns = None if options.duration_s is None else clock() + round(options.duration_s * 1e9)
         service = ControlService(config, drivers, supervisor, clock, writer=writer, ring=ring,
                                  server=None, notifier=notifier, state_dir=state, stats=stats,
-                                 end_ns=end_ns)
+                                 end_ns=end_ns, gain=gain, stop=stop, on_ready=on_ready)
         server = ControlServer(runtime / paths.SOCKET_FILE, service.handle)
         service.server = server
-        previous = {sig: signal.signal(sig, _stopper(service)) for sig in
-                    (signal.SIGTERM, signal.SIGINT)}
         log.info("starting", config=config.source, pid=os.getpid(), runtime_dir=str(runtime),
                  state=supervisor.state_name, fault=supervisor.fault_reason,
                  dry_run=options.dry_run, telemetry=str(tpath) if tpath else None)
         report = rt.apply(config.runtime.realtime)
         for warning in report.warnings:
             log.warning("realtime", detail=warning)
-        if on_ready is not None:
-            on_ready()
         loop = Loop(period_ns, clock, sleep_then_spin(clock), stats, service.on_overrun)
         clock.start()
         try:
             loop.run(service)
-        finally:
-            for sig, handler in previous.items():
-                signal.signal(sig, handler)
+        except Exception as exc:  # a bug outside the guarded cycle and slack
+            supervisor.latch(f"internal error: {exc!r}")
+            log.error("internal error", error=repr(exc), exc_info=exc)
+            _attempt(log, "fault latch", lambda: faultlatch.persist(
+                state, supervisor.fault_reason or "internal error"))
         status = EXIT_FAULT if supervisor.state == FAULT else EXIT_OK
         log.info("stopped", cycles=stats.cycles, overruns=stats.overruns,
                  state=supervisor.state_name, exit_status=status)
         return status
     finally:
-        _zero_all(drivers)
+        motor = drivers.motor
+        if motor in opened:
+            _attempt(log, "motor zero", motor.zero)
+            if motor.fault_reason is not None:
+                # drivers report a failed write instead of raising: the torque may not be 0
+                log.error("motor not zeroed", reason=motor.fault_reason)
+                _attempt(log, "fault latch", lambda: faultlatch.persist(
+                    state, f"motor not zeroed at stop: {motor.fault_reason}"))
+                status = EXIT_FAULT
         if report is not None:
-            rt.release(report)
-        notifier.stopping()
+            _attempt(log, "realtime release", lambda: rt.release(report))
+        _attempt(log, "notify", notifier.stopping)
         for d in reversed(opened):
-            try:
-                d.close()
-            except Exception as exc:
-                log.error("driver close failed", driver=d.role, error=str(exc))
-        if writer is not None:
-            writer.close()
+            _attempt(log, f"{d.role} close", d.close)
+        if service is not None:
+            for w in (service.writer, service.failed_writer):
+                if w is not None:
+                    _attempt(log, "telemetry close", w.close)
         if server is not None:
-            server.close()
-        notifier.close()
-        pidfile.release()
-
-
-def _stopper(service: ControlService) -> Any:
-    names: dict[int, str] = {signal.SIGTERM: "SIGTERM", signal.SIGINT: "SIGINT"}
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        service.request_stop(names.get(signum, "signal"))
-    return handler
-
+            _attempt(log, "control socket close", server.close)
+        _attempt(log, "notify close", notifier.close)
+        _attempt(log, "pid file release", pidfile.release)

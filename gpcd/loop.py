@@ -100,12 +100,13 @@ def percentiles(values_us: np.ndarray) -> dict[str, float | None]:
 class Loop:
     """Runs a :class:`Service` at ``period_ns`` on ``clock`` until the service's slack says stop.
 
-    ``on_overrun(count_in_row)`` is told of each overrun (the cycle ended past the next deadline).
+    ``on_overrun(count_in_row, skipped)`` is told of each overrun (the cycle ended past the next
+    deadline), with how many deadlines it skipped.
     """
 
     def __init__(self, period_ns: int, clock: Clock, wait: Waiter,
                  stats: LoopStats | None = None,
-                 on_overrun: Callable[[int], None] | None = None) -> None:
+                 on_overrun: Callable[[int, int], None] | None = None) -> None:
         if period_ns <= 0:
             raise ValueError("period must be > 0")
         self.period_ns = period_ns
@@ -113,12 +114,11 @@ class Loop:
         self.wait = wait
         self.stats = stats if stats is not None else LoopStats(period_ns)
         self.on_overrun = on_overrun
-        self.first_deadline_ns = 0
 
-    def run(self, service: Service, first_deadline_ns: int | None = None) -> None:
+    def run(self, service: Service) -> None:
+        """Cycle at ``clock() + period``, ``+ 2 period``, … until ``service.slack`` says stop."""
         clock, wait, period, stats = self.clock, self.wait, self.period_ns, self.stats
-        deadline = clock() + period if first_deadline_ns is None else first_deadline_ns
-        self.first_deadline_ns = deadline
+        deadline = clock() + period
         index = 0
         while True:
             wait(deadline)
@@ -135,7 +135,7 @@ class Loop:
                 stats.overruns += 1
                 stats.overruns_in_row += 1
                 if self.on_overrun is not None:
-                    self.on_overrun(stats.overruns_in_row)
+                    self.on_overrun(stats.overruns_in_row, skipped)
             else:
                 stats.overruns_in_row = 0
             if not service.slack(deadline):

@@ -66,7 +66,7 @@ class Harness:
         return self.drivers.motor.rig.plant.torque_nm  # type: ignore[attr-defined]
 
     def rows(self) -> list[list[str]]:
-        self.writer.close()
+        self.writer.close()  # writes what is pending
         lines = (self.writer.path).read_text().splitlines()
         return [line.split(",") for line in lines[1:]]
 
@@ -149,26 +149,93 @@ def test_sensor_faults_zero_the_torque_within_one_cycle(tmp_path: Path, mode: st
     assert reason in (faultlatch.load(h.state_dir) or "")
 
 
-def test_tilt_fault_and_wheel_speed_fault(tmp_path: Path) -> None:
+def first_fault(rows: list[list[str]]) -> int:
+    return next(i for i, r in enumerate(rows) if r[10] == "fault")
+
+
+def test_tilt_fault_zeroes_the_torque_in_the_cycle_that_sees_it(tmp_path: Path) -> None:
     h = Harness(tmp_path, make_config(safety={"max_tilt_deg": 4.0, "engage_tilt_deg": 3.5}))
+    h.cycles(5)
+    assert h.supervisor.state_name == "running" and h.torque != 0.0
     h.drivers.inclinometer.truth.theta1 = math.radians(4.5)  # type: ignore[attr-defined]
     h.cycles(1)
     assert h.supervisor.state_name == "fault" and "tilt" in (h.supervisor.fault_reason or "")
     assert h.torque == 0.0
-    h2 = Harness(tmp_path / "b", make_config(safety={"max_wheel_speed_rad_s": 50}))
-    h2.cycles(3)  # from 3° the wheel spins up past 50 rad/s within a few cycles
-    h2.cycles(20)
-    assert "wheel speed" in (h2.supervisor.fault_reason or "")
-    assert h2.torque == 0.0
+    rows = h.rows()
+    assert first_fault(rows) == 5 and float(rows[5][6]) == 0.0 and rows[4][10] == "running"
+
+
+def test_wheel_speed_fault_zeroes_the_torque_in_the_cycle_that_sees_it(tmp_path: Path) -> None:
+    h = Harness(tmp_path, make_config(safety={"max_wheel_speed_rad_s": 50}))
+    h.cycles(30)  # from 3° the wheel spins up past 50 rad/s within a few cycles
+    assert "wheel speed" in (h.supervisor.fault_reason or "")
+    rows = h.rows()
+    i = first_fault(rows)
+    assert i > 0 and rows[i - 1][10] == "running" and float(rows[i - 1][6]) != 0.0
+    assert float(rows[i][6]) == 0.0 and abs(float(rows[i][5])) > 50.0
+
+
+class Raising:
+    """Wraps the encoder: raises from poll() on demand (a driver bug)."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.broken = False
+        self.fault_reason = None
+        self.bad_bytes = 0
+
+    def poll(self) -> Sample | None:
+        if self.broken:
+            raise OSError(5, "Input/output error")
+        return self.inner.poll()
+
+    def counters(self) -> dict[str, int]:
+        return {}
+
+
+def test_an_exception_in_the_cycle_is_a_fault_at_zero_and_the_loop_goes_on(
+        tmp_path: Path) -> None:
+    h = Harness(tmp_path)
+    raising = Raising(h.drivers.encoder)
+    h.service.cycle_work.encoder = raising  # type: ignore[assignment]
+    h.cycles(20)
+    assert h.supervisor.state_name == "running" and h.torque != 0.0
+    raising.broken = True
+    h.cycles(1)
+    assert h.supervisor.state_name == "fault" and "OSError" in (h.supervisor.fault_reason or "")
+    assert h.torque == 0.0
+    assert "internal error" in (faultlatch.load(h.state_dir) or "")
+    h.cycles(5)  # still cycling and answering, at zero torque
+    assert h.running and h.service.handle({"cmd": "status"})["state"] == "fault"
+    rows = h.rows()
+    assert [int(r[0]) for r in rows] == list(range(26)) and float(rows[20][6]) == 0.0
+
+
+def test_a_telemetry_disk_error_stops_the_telemetry_not_the_balancing(tmp_path: Path) -> None:
+    h = Harness(tmp_path)
+    h.writer._file.close()
+    h.writer._file = open("/dev/full", "w", buffering=1)  # every write: ENOSPC
+    h.cycles(50)
+    assert h.running and h.supervisor.state_name == "running"
+    assert h.service.writer is None and h.service.failed_writer is not None
+
+
+def test_a_stall_as_long_as_the_sensor_timeout_is_a_fault(tmp_path: Path) -> None:
+    h = Harness(tmp_path)
+    h.cycles(2)
+    h.service.on_overrun(1, 4)  # 40 ms of missed deadlines: under the 50 ms timeout
+    assert h.supervisor.state_name == "running"
+    h.service.on_overrun(1, 5)
+    assert h.supervisor.fault_reason == "the loop stalled for 5 periods"
 
 
 def test_overruns_in_a_row_latch_a_fault(tmp_path: Path) -> None:
     h = Harness(tmp_path, make_config(safety={"max_overruns": 3}))
     h.cycles(2)
     for n in range(1, 4):
-        h.service.on_overrun(n)
+        h.service.on_overrun(n, 1)
     assert h.supervisor.state_name == "running"
-    h.service.on_overrun(4)
+    h.service.on_overrun(4, 1)
     h.cycles(1)
     assert h.supervisor.fault_reason == "4 overruns in a row" and h.torque == 0.0
 

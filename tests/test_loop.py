@@ -41,11 +41,11 @@ def test_overrun_skips_missed_deadlines_without_a_burst() -> None:
     # cycle 3 takes 3.5 periods: deadlines 5, 6 and 7 are missed; the next cycle runs at 8
     svc = Recorder(clock, 8, work={3: 3 * PERIOD + PERIOD // 2})
     stats = LoopStats(PERIOD)
-    overruns: list[int] = []
-    Loop(PERIOD, clock, clock.sleep_until, stats, overruns.append).run(svc)
+    overruns: list[tuple[int, int]] = []
+    Loop(PERIOD, clock, clock.sleep_until, stats, lambda n, s: overruns.append((n, s))).run(svc)
     got = [d // PERIOD for d in svc.deadlines]
     assert got == [1, 2, 3, 4, 8, 9, 10, 11]
-    assert stats.overruns == 1 and stats.skipped_deadlines == 3 and overruns == [1]
+    assert stats.overruns == 1 and stats.skipped_deadlines == 3 and overruns == [(1, 3)]
     assert stats.overruns_in_row == 0  # reset by the next on-time cycle
 
 
@@ -53,7 +53,7 @@ def test_overruns_in_a_row_are_counted() -> None:
     clock = VirtualClock(0)
     svc = Recorder(clock, 6, work={1: PERIOD + 1, 2: PERIOD + 1, 3: PERIOD + 1})
     seen: list[int] = []
-    Loop(PERIOD, clock, clock.sleep_until, on_overrun=seen.append).run(svc)
+    Loop(PERIOD, clock, clock.sleep_until, on_overrun=lambda n, s: seen.append(n)).run(svc)
     assert seen == [1, 2, 3]
 
 

@@ -28,6 +28,7 @@ def main(args: argparse.Namespace) -> int:
     config = config_of(args)
     options = daemon.Options(duration_s=args.duration, dry_run=args.dry_run)
     if args.detach:
+        daemon.validate(config)  # bad input is exit 2 here, not an error from the child
         return _detach(config, options)
     logs.configure()
     try:
@@ -60,17 +61,19 @@ def _detach(config: Config, options: daemon.Options) -> int:
     os.dup2(log_fd, 2)
     logs.configure(sys.stdout, json_lines=True)
 
+    ready_fd = [write_fd]
+
     def ready() -> None:
-        os.write(write_fd, f"ready {os.getpid()}\n".encode())
-        os.close(write_fd)
+        os.write(ready_fd[0], f"ready {os.getpid()}\n".encode())
+        os.close(ready_fd[0])
+        ready_fd[0] = -1
 
     status = 1
     try:
-        status = daemon.run(config, options, on_ready=ready)
-    except Exception as exc:  # reported through the pipe: the parent prints one line
-        try:
-            os.write(write_fd, f"{exc}\n".encode())
-        except OSError:
-            pass
+        status = daemon.run_detachable(config, options, ready)
+    except Exception as exc:  # before ready: through the pipe, the parent prints one line
+        logs.get().error("failed", error=str(exc))
+        if ready_fd[0] >= 0:
+            os.write(ready_fd[0], f"{exc}\n".encode())
     finally:
         os._exit(status)
