@@ -86,3 +86,8 @@ drivers:
   #   type: int16
 runtime:
   realtime: {enabled: true, priority: 80, lock_memory: true}
+  # Named explicitly so that the service and an operator's shell (gpcd status, arm, stop) agree:
+  # these are systemd's RuntimeDirectory= and StateDirectory= of systemd/gpcd.service.
+  runtime_dir: /run/gpcd     # pid file and control socket
+  state_dir: /var/lib/gpcd   # the latched fault
+  # telemetry: {path: /var/log/gpcd/telemetry.csv, max_bytes: 100000000, keep: 5}

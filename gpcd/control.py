@@ -18,6 +18,8 @@ from pathlib import Path
 from typing import Any
 
 MAX_REQUEST = 4096
+MAX_PENDING = 8
+"""Connections accepted and not yet answered; more wait in the listen backlog."""
 CLIENT_TIMEOUT_NS = 1_000_000_000
 Handler = Callable[[dict[str, Any]], dict[str, Any]]
 
@@ -84,10 +86,12 @@ class ControlServer:
     def serve_once(self, now_ns: int) -> bool:
         """Accept one connection and/or answer one request; True if anything was done."""
         did = False
-        try:
-            conn, _ = self.sock.accept()
-        except (BlockingIOError, InterruptedError):
-            conn = None
+        conn: socket.socket | None = None
+        if len(self.pending) < MAX_PENDING:
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:  # nothing waiting (EAGAIN), or ECONNABORTED, EMFILE: try next slice
+                conn = None
         if conn is not None:
             did = True
             if peer_allowed(conn):
@@ -156,6 +160,9 @@ def request(path: Path, cmd: str, timeout_s: float = 3.0, **fields: Any) -> dict
             sock.connect(str(path))
         except (FileNotFoundError, ConnectionRefusedError):
             raise NoDaemon(f"no gpcd daemon is running on {path.parent}") from None
+        except PermissionError:
+            raise NoDaemon(f"no permission to talk to gpcd on {path.parent} "
+                           "(join the daemon's group)") from None
         sock.sendall(json.dumps({"cmd": cmd, **fields}).encode() + b"\n")
         deadline = time.monotonic() + timeout_s
         data = b""
@@ -168,6 +175,8 @@ def request(path: Path, cmd: str, timeout_s: float = 3.0, **fields: Any) -> dict
             data += chunk
     except TimeoutError:
         raise TimeoutError(f"gpcd on {path.parent} did not answer within {timeout_s} s") from None
+    except ConnectionError:  # the daemon exited between connect and answer
+        raise NoDaemon(f"gpcd on {path.parent} went away without answering") from None
     finally:
         sock.close()
     if not data:

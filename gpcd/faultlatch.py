@@ -28,6 +28,12 @@ def persist(state_dir: Path, reason: str) -> None:
         f.flush()
         os.fsync(f.fileno())
     os.replace(tmp, target)
+    # the rename itself must reach the disk, or a power cut can lose the latch
+    fd = os.open(state_dir, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def load(state_dir: Path) -> str | None:

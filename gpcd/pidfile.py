@@ -12,7 +12,8 @@ from pathlib import Path
 
 
 class AlreadyRunning(Exception):
-    """Another daemon holds the runtime directory."""
+    """The runtime directory is not ours to take: another daemon holds it, or another user
+    owns it."""
 
 
 class PidFile:
@@ -21,7 +22,12 @@ class PidFile:
         self._fd: int | None = None
 
     def acquire(self) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        folder = self.path.parent
+        folder.mkdir(mode=0o750, parents=True, exist_ok=True)
+        owner = folder.stat().st_uid
+        if os.geteuid() != 0 and owner != os.geteuid():
+            # another user's folder (a predictable /tmp path, say) could spoof our socket
+            raise AlreadyRunning(f"runtime directory {folder} belongs to uid {owner}, not to us")
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -88,6 +88,8 @@ class CsvWriter:
         self.lost = 0
         self.header = ",".join(ring.columns) + "\n"
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        if self.keep > 0 and self.path.exists() and self.path.stat().st_size > 0:
+            self._shift()  # the last run's file (one that faulted, say) is kept, not overwritten
         self._file: TextIO = self._open()
 
     def _open(self) -> TextIO:
@@ -96,14 +98,18 @@ class CsvWriter:
         self._size = len(self.header)
         return f
 
+    def _shift(self) -> None:
+        """path → path.1 → … → path.keep (the oldest dropped)."""
+        for n in range(self.keep - 1, 0, -1):
+            older = self.path.with_name(f"{self.path.name}.{n}")
+            if older.exists():
+                os.replace(older, self.path.with_name(f"{self.path.name}.{n + 1}"))
+        os.replace(self.path, self.path.with_name(f"{self.path.name}.1"))
+
     def _rotate(self) -> None:
         self._file.close()
         if self.keep > 0:
-            for n in range(self.keep - 1, 0, -1):
-                older = self.path.with_name(f"{self.path.name}.{n}")
-                if older.exists():
-                    os.replace(older, self.path.with_name(f"{self.path.name}.{n + 1}"))
-            os.replace(self.path, self.path.with_name(f"{self.path.name}.1"))
+            self._shift()
         self._file = self._open()
 
     def pending(self) -> int:

@@ -145,3 +145,15 @@ def test_rotation_drops_the_oldest_files_beyond_keep(tmp_path: Path, keep: int) 
     cycles = [c for f in files for c in read_cycles(f)]
     assert cycles == list(range(cycles[0], 1000))
     assert cycles[0] > 0
+
+
+def test_a_new_writer_keeps_the_last_runs_file(tmp_path: Path) -> None:
+    """A restart (after a fault, say) must not overwrite the run it follows: it is shifted to .1."""
+    from gpcd.telemetry import CsvWriter, TelemetryRing
+
+    path = tmp_path / "t.csv"
+    path.write_text("cycle,t\n0,0\n")
+    writer = CsvWriter(path, TelemetryRing(8, with_truth=False), keep=2)
+    writer.close()
+    assert (tmp_path / "t.csv.1").read_text() == "cycle,t\n0,0\n"
+    assert path.read_text().startswith("cycle,t,theta1")
