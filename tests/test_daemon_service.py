@@ -306,3 +306,37 @@ def test_the_cycle_allocates_nothing_over_100k_cycles(tmp_path: Path) -> None:
     # the first samples include warm-up (ring filling, caches); after that, flat
     steady = samples[2:]
     assert max(steady) - min(steady) < 50, samples
+
+
+@pytest.mark.parametrize("estimator,sensors", [("difference", "ideal"), ("kalman", "realistic")])
+def test_the_cycle_creates_no_lasting_containers(tmp_path: Path, estimator: str,
+                                                 sensors: str) -> None:
+    """With the collector's threshold at 1, every container a cycle kept alive would trigger a
+    generation-0 collection: over 5000 cycles there must be next to none (one per cycle would be
+    5000). Short-lived tuples freed at once do not count, and need not."""
+    import gc
+
+    cfg = make_config(sim={"initial_tilt_deg": 1.0, "sensors": sensors},
+                      estimator={"kind": estimator})
+    clock = VirtualClock(0)
+    service = ControlService(cfg, build_all(DriverContext(cfg, clock)), Supervisor(armed=True),
+                             clock, writer=None, ring=TelemetryRing(256, with_truth=True),
+                             server=None, notifier=Notifier.from_environ({}), state_dir=None,
+                             stats=LoopStats(PERIOD_NS))
+    for k in range(200):  # warm-up: caches, the ring's first pass
+        clock.advance(PERIOD_NS)
+        service.cycle(k, clock(), clock())
+    collections = []
+    old = gc.get_threshold()
+    gc.collect()
+    gc.set_threshold(1)
+    gc.callbacks.append(lambda phase, info: collections.append(phase))
+    try:
+        for k in range(200, 5200):
+            clock.advance(PERIOD_NS)
+            service.cycle(k, clock(), clock())
+    finally:
+        gc.callbacks.pop()
+        gc.set_threshold(*old)
+    assert service.supervisor.state_name == "running"
+    assert collections.count("start") <= 20
