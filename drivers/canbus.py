@@ -41,6 +41,9 @@ Handler = Callable[[can.Message, int], None]
 MAX_MESSAGES = 256
 """Messages drained per pump at most, so a flooded bus cannot stall the loop."""
 
+MAX_STALE_MESSAGES = 4096
+"""Messages discarded at the first pump at most: what queued between open and the first cycle."""
+
 MAX_SEND_FAILURES = 3
 """Consecutive failed sends before the link is a fault (one is a full queue, three a dead bus)."""
 
@@ -62,6 +65,8 @@ class CanLink:
         self.error_passive = 0
         self.received = 0
         self.foreign = 0
+        self.stale = 0
+        self.fresh = False
         self.send_failures = 0
         self.consecutive_send_failures = 0
 
@@ -82,6 +87,7 @@ class CanLink:
                 self.bus = can.Bus(**kwargs)
             except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
                 raise DriverError(f"cannot open CAN bus {self.name}: {exc}") from None
+            self.fresh = True
         self.users += 1
 
     def close(self) -> None:
@@ -97,6 +103,9 @@ class CanLink:
         bus = self.bus
         if bus is None or self.fault_reason is not None:
             return
+        if self.fresh:
+            self.fresh = False
+            self._discard_queue(bus)
         handlers = self.handlers
         for _ in range(MAX_MESSAGES):
             try:
@@ -120,6 +129,23 @@ class CanLink:
                 continue
             for handler in handlers.get(msg.arbitration_id, ()):
                 handler(msg, now)
+
+    def _discard_queue(self, bus: can.BusABC) -> None:
+        """Drop the messages queued since open: drained a cap per cycle, each would be stamped
+        "now" and corrupt the velocity estimate. Error frames still count (a bus-off is news)."""
+        for _ in range(MAX_STALE_MESSAGES):
+            try:
+                msg = bus.recv(0.0)
+            except (can.CanError, OSError) as exc:
+                self.fault_reason = f"CAN bus {self.name} lost: {exc}"
+                return
+            if msg is None:
+                return
+            self.received += 1
+            if msg.is_error_frame:
+                self._error_frame(msg)
+            else:
+                self.stale += 1
 
     def _error_frame(self, msg: can.Message) -> None:
         self.error_frames += 1
@@ -152,7 +178,7 @@ class CanLink:
         self.consecutive_send_failures = 0
 
     def counters(self) -> dict[str, int]:
-        return {"received": self.received, "foreign": self.foreign,
+        return {"received": self.received, "foreign": self.foreign, "stale": self.stale,
                 "error_frames": self.error_frames,
                 "error_passive": self.error_passive, "send_failures": self.send_failures}
 

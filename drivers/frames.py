@@ -182,6 +182,13 @@ class BinaryScanner:
         """Forget the unfinished frame (the port was reopened)."""
         self.buffer.clear()
 
+    def restart(self, data: bytes | bytearray, start: int) -> int:
+        """Forget the unfinished frame before a gap in the stream; the offset in ``data`` of the
+        first header at or after ``start`` (``start`` when there is none) to feed from."""
+        self.buffer.clear()
+        j = data.find(self.fmt.header, start)
+        return start if j < 0 else j
+
     def feed(self, data: bytes) -> float | None:
         fmt = self.fmt
         buf = self.buffer
@@ -275,6 +282,15 @@ class LineScanner:
         """Forget the unfinished line; the next bytes may start anywhere in a line."""
         self.buffer.clear()
         self.in_sync = False
+
+    def restart(self, data: bytes | bytearray, start: int) -> int:
+        """Forget the unfinished line before a gap in the stream; the offset in ``data`` of the
+        first line start at or after ``start`` to feed from (``start``, out of sync, when no
+        newline follows it)."""
+        self.buffer.clear()
+        j = data.find(b"\n", start - 1 if start else 0)  # data[start] may begin a line
+        self.in_sync = j >= 0
+        return start if j < 0 else j + 1
 
     def feed(self, data: bytes) -> float | None:
         buf = self.buffer

@@ -26,9 +26,18 @@ from drivers.frames import (
 )
 from gpcd.configreader import Section
 
-MAX_READ = 4096
-"""Bytes read per poll at most: a backlog after a stall is drained over a few cycles instead of
-one long one (the newest frame wins either way)."""
+MAX_READ = 2048
+"""Bytes parsed per poll at most (two of the longest frames). More waiting is a backlog, a stall
+or a burst: parsed over several cycles, each old frame would be stamped "now" and corrupt the
+velocity estimate, so the older part is dropped (``stale_bytes``) and the newest tail parsed.
+The cap stays below :data:`TTY_VISIBLE` for a backlog to show."""
+
+TTY_VISIBLE = 4095
+"""Bytes of a tty's input Linux shows as waiting at most (n_tty's buffer; pyserial's loop:// holds
+4096): a read that large may have more of a backlog behind it, moved in asynchronously."""
+
+MAX_DRAIN_READS = 32
+"""Reads per poll at most while dropping a backlog, so a flooding line cannot hold the loop."""
 
 
 def binary_format(options: Section) -> BinaryFormat:
@@ -81,6 +90,7 @@ class SerialInclinometer(Inclinometer):
         self.samples = 0
         self.write_timeouts = 0
         self.short_writes = 0
+        self.stale_bytes = 0
         self.serial: serial.SerialBase | None = None
         self.fd = -1
         """The descriptor of a posix port, written directly: pyserial 3.5's posix ``write``
@@ -158,7 +168,10 @@ class SerialInclinometer(Inclinometer):
             waiting = ser.in_waiting
             if not waiting:
                 return None
-            data = ser.read(waiting if waiting < MAX_READ else MAX_READ)
+            data = ser.read(waiting)
+            behind = False
+            if waiting > MAX_READ:
+                data, behind = self._newest_tail(ser, data, waiting)
         except (serial.SerialException, OSError) as exc:
             self.fault_reason = f"inclinometer {self.port} lost: {exc}"
             return None
@@ -166,7 +179,8 @@ class SerialInclinometer(Inclinometer):
         scanner = self.scanner
         degrees = scanner.feed(data)
         self.bad_bytes = scanner.bad_bytes
-        if degrees is None:
+        if degrees is None or behind:
+            # With more of the backlog still behind, even its newest frame is old.
             return None
         s = self.sample
         s.value = (degrees - self.offset_deg) * self.rad_per_deg
@@ -174,8 +188,28 @@ class SerialInclinometer(Inclinometer):
         self.samples += 1
         return s
 
+    def _newest_tail(self, ser: serial.SerialBase, data: bytes, waiting: int
+                     ) -> tuple[bytes, bool]:
+        """Drain the rest of a backlog begun by ``data`` (``waiting`` bytes long): the newest
+        bytes from the first frame or line start in the last :data:`MAX_READ`, the rest counted
+        as stale, and whether the last read filled the kernel's buffer (more may be behind)."""
+        total = len(data)
+        for _ in range(MAX_DRAIN_READS):
+            more_waiting = ser.in_waiting
+            if not more_waiting:
+                break
+            waiting = more_waiting
+            more = ser.read(waiting)
+            total += len(more)
+            data = data[-MAX_READ:] + more
+        scanner = self.scanner
+        held = len(scanner.buffer)
+        begin = scanner.restart(data, max(0, len(data) - MAX_READ))
+        self.stale_bytes += held + total - (len(data) - begin)
+        return data[begin:], waiting >= TTY_VISIBLE
+
     def counters(self) -> dict[str, int]:
         return {"samples": self.samples, "frames": self.scanner.frames,
                 "bad_bytes": self.bad_bytes, "write_timeouts": self.write_timeouts,
-                "short_writes": self.short_writes,
+                "short_writes": self.short_writes, "stale_bytes": self.stale_bytes,
                 "low_latency": int(self.low_latency_active)}

@@ -198,6 +198,24 @@ def test_ascii_random_bytes_give_no_readings() -> None:
     assert scanner.bad_bytes + len(scanner.buffer) == 200 * 64
 
 
+def test_scanners_restart_at_the_first_frame_or_line_after_a_gap() -> None:
+    frames = b"".join(encode_binary(FMT, d) for d in (1.0, 2.0, 3.0))
+    binary = BinaryScanner(FMT)
+    assert binary.feed(frames[:5]) is None and binary.buffer
+    begin = binary.restart(frames, 3)  # from mid-frame: the next header
+    assert begin == 8 and not binary.buffer
+    assert binary.feed(frames[begin:]) == 3.0 and binary.frames == 2 and binary.bad_bytes == 0
+    assert BinaryScanner(FMT).restart(b"\x00" * 20, 4) == 4  # no header: the scan counts it
+    lines = b"1.0\n22.0\n3.0\n"
+    text = synced(LineScanner(compile_pattern(None)))
+    assert text.feed(b"9") is None and text.buffer
+    begin = text.restart(lines, 5)  # inside "22.0": the line after it
+    assert begin == 9 and text.in_sync and not text.buffer
+    assert text.feed(lines[begin:]) == 3.0 and text.bad_bytes == 0
+    assert text.restart(lines, 4) == 4 and text.in_sync  # already at a line start
+    assert text.restart(b"12345", 2) == 2 and not text.in_sync
+
+
 @pytest.mark.parametrize("floor,ceiling", [(0, 255), (0, 65535), (0, 2**32 - 1), (0, 999),
                                            (1000, 4999), (0, 6), (3, 9)])
 def test_unwrap_reconstructs_a_random_walk_at_any_ceiling(floor: int, ceiling: int) -> None:

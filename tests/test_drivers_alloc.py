@@ -90,6 +90,8 @@ def test_can_encoder_and_motor() -> None:
                            data=canopen.encode_int(5, "int32"), is_extended_id=False)
     try:
         with encoder, motor:
+            encoder.poll()  # type: ignore[attr-defined]  # discards what queued since open
+
             def cycle() -> None:
                 node.send(position)
                 encoder.poll()  # type: ignore[attr-defined]

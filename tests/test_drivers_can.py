@@ -97,9 +97,30 @@ def test_position_pdo_unwrapped_and_restamped(channel: str, node: can.BusABC) ->
         assert drv.fault_reason is None
 
 
+def test_the_queue_since_open_is_discarded_at_the_first_poll(channel: str,
+                                                            node: can.BusABC) -> None:
+    clock = VirtualClock(1_000)
+    with encoder(channel, clock) as drv:
+        # Queued between open and the first cycle, more than one poll drains: old positions
+        # that would each be stamped "now". An error frame among them still counts.
+        for count in range(600):
+            position(node, count)
+        error_frame(node, canopen.ERROR_PASSIVE)
+        clock.advance(1_000)
+        assert drv.poll() is None
+        assert drv.counters()["stale"] == 600 and drv.warning is not None
+        position(node, 2000)
+        s = drv.poll()
+        assert s is not None and s.value == pytest.approx(2000 * 2 * math.pi / 4000)
+        assert drv.poll() is None  # discarded once, not at every poll
+        position(node, 2001)
+        assert drv.poll() is not None and drv.counters()["stale"] == 600
+
+
 def test_cia406_encoder_wraps_at_its_measuring_range(channel: str, node: can.BusABC) -> None:
     clock = VirtualClock()
     with encoder(channel, clock, type="uint32", range=1 << 12, offset=2, sign=-1) as drv:
+        assert drv.poll() is None  # the first poll discards what queued since open
         position(node, 4000, "uint32", 2)
         s = drv.poll()
         assert s is not None
@@ -116,6 +137,7 @@ def test_cia406_encoder_wraps_at_its_measuring_range(channel: str, node: can.Bus
 def test_extended_id_frames_are_not_canopen(channel: str, node: can.BusABC) -> None:
     clock = VirtualClock()
     with encoder(channel, clock, heartbeat_timeout_s=0.1) as drv:
+        assert drv.poll() is None  # the first poll discards what queued since open
         position(node, 1000)
         s = drv.poll()
         assert s is not None
@@ -156,6 +178,7 @@ def test_node_leaving_operational_is_a_fault(channel: str, node: can.BusABC, sta
                                              words: str) -> None:
     clock = VirtualClock()
     with encoder(channel, clock) as drv:
+        assert drv.poll() is None  # the first poll discards what queued since open
         heartbeat(node)
         drv.poll()
         assert drv.fault_reason is None
@@ -171,6 +194,7 @@ def test_bus_off_faults_every_driver_on_the_link(channel: str, node: can.BusABC)
     mot = motor(channel, clock, shared, torque_constant_nm_per_a=0.05)
     assert enc.link is mot.link  # one bus for both
     with enc, mot:
+        assert enc.poll() is None  # the first poll discards what queued since open
         heartbeat(node)
         position(node, 5)
         assert enc.poll() is not None
@@ -184,6 +208,7 @@ def test_bus_off_faults_every_driver_on_the_link(channel: str, node: can.BusABC)
 def test_error_passive_is_a_warning_not_a_fault(channel: str, node: can.BusABC) -> None:
     clock = VirtualClock()
     with encoder(channel, clock) as drv:
+        assert drv.poll() is None  # the first poll discards what queued since open
         heartbeat(node)
         error_frame(node, canopen.ERROR_PASSIVE)
         position(node, 9)

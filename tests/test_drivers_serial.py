@@ -88,6 +88,54 @@ def test_garbage_truncation_and_bad_checksums_are_counted_and_skipped(
         assert drv.bad_bytes == len(noise)
 
 
+def test_a_backlog_is_dropped_but_for_its_newest_tail(pty: tuple[int, str]) -> None:
+    master, port = pty
+    clock = VirtualClock(1_000)
+    with serial_on(port, clock) as drv:
+        os.write(master, encode_binary(FMT, -1.0)[:5])
+        settle()
+        assert drv.poll() is None  # an unfinished frame held by the scanner
+        # A stall: 1000 frames waiting, more than Linux shows at once (4095 bytes); each old
+        # frame handed out would be stamped "now".
+        stream = b"".join(encode_binary(FMT, i / 100) for i in range(1000))
+        os.set_blocking(master, False)  # a pty that cannot take it all fails, not hangs
+        assert os.write(master, stream) == len(stream)
+        settle()
+        for _ in range(3):  # the kernel moves the rest in behind the first 4095 bytes
+            clock.advance(1_000)
+            s = drv.poll()
+            if s is not None:
+                break
+            settle()
+        assert s is not None and s.value == pytest.approx(math.radians(9.99))
+        assert drv.poll() is None
+        counters = drv.counters()
+        assert counters["bad_bytes"] == 0 and counters["samples"] == 1
+        # Every byte is stale or in a decoded frame: none is counted bad.
+        assert counters["stale_bytes"] + counters["frames"] * 8 == 5 + len(stream)
+        assert counters["stale_bytes"] > len(stream) // 3
+        os.write(master, encode_binary(FMT, 0.5))
+        settle()
+        s = drv.poll()
+        assert s is not None and s.value == pytest.approx(math.radians(0.5))
+
+
+def test_an_ascii_backlog_restarts_at_a_line(pty: tuple[int, str]) -> None:
+    master, port = pty
+    drv = make("inclinometer", "serial", {"port": port, "format": "ascii"})
+    assert isinstance(drv, SerialInclinometer)
+    with drv:
+        stream = b"".join(encode_ascii(i / 1000) for i in range(500))  # 3500 bytes waiting
+        os.write(master, b"\n" + stream)
+        settle()
+        s = drv.poll()
+        assert s is not None and s.value == pytest.approx(math.radians(0.499))
+        assert drv.poll() is None
+        # The tail starts at a line: the cut costs stale bytes, never bad ones.
+        assert drv.bad_bytes == 0
+        assert drv.counters()["stale_bytes"] == 1 + len(stream) - 7 * drv.counters()["frames"]
+
+
 def test_vanished_device_is_a_fault_not_an_exception(pty: tuple[int, str]) -> None:
     master, port = pty
     with serial_on(port) as drv:
