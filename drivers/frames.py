@@ -167,7 +167,8 @@ class BinaryScanner:
     :meth:`feed` returns the degrees of the newest valid frame completed by the new bytes, or
     None. ``bad_bytes`` counts every byte skipped: garbage before a header, and the first byte of
     any frame that failed its checksum (the scan resumes at the next header, so a truncated
-    frame followed by a whole one costs only the truncated part).
+    frame followed by a whole one costs only the truncated part). Without a checksum a frame
+    counts only when a header or the end of the bytes follows it.
     """
 
     __slots__ = ("fmt", "buffer", "bad_bytes", "frames")
@@ -194,7 +195,9 @@ class BinaryScanner:
         buf = self.buffer
         buf += data
         header = fmt.header
+        hlen = len(header)
         length = fmt.frame_length
+        unchecked = fmt.checksum == "none"
         n = len(buf)
         newest = None
         i = 0
@@ -211,6 +214,18 @@ class BinaryScanner:
             if n - i < length:
                 break
             value = decode_binary(fmt, buf, i)
+            if value is not None and unchecked:
+                # Without a checksum, a truncated frame followed by a whole one decodes as a
+                # frame: trust one only when a header, or the end of the bytes, follows it.
+                after = i + length
+                rest = n - after
+                if rest >= hlen:
+                    if not buf.startswith(header, after):
+                        value = None
+                elif rest and buf[after:] != header[:rest]:
+                    value = None
+                elif rest:
+                    break  # the start of a header, or not: the next bytes tell
             if value is None:
                 self.bad_bytes += 1
                 i += 1

@@ -108,6 +108,22 @@ def test_scanner_resynchronises_after_garbage_truncation_and_bad_checksums() -> 
     assert scanner.feed(b"") is None
 
 
+def test_scanner_without_checksum_needs_a_header_after_a_frame() -> None:
+    fmt = BinaryFormat(b"\x55\x53", 8, 2, "int16le", 0.01, "none")
+    a, b, c = (encode_binary(fmt, d) for d in (1.0, 2.0, 3.0))
+    scanner = BinaryScanner(fmt)
+    # A truncated frame then a whole one: the first 8 bytes decode, but no header follows.
+    assert scanner.feed(a[:5] + b) == 2.0
+    assert scanner.frames == 1 and scanner.bad_bytes == 5
+    # A frame followed by half a header waits for the next bytes instead of guessing.
+    assert scanner.feed(c + b"\x55") is None and len(scanner.buffer) == 9
+    assert scanner.feed(b"\x53" + a[2:]) == 1.0
+    assert scanner.frames == 3 and scanner.bad_bytes == 5
+    # Followed by a byte that cannot begin a header: not a frame.
+    assert scanner.feed(b + b"\x00") is None
+    assert scanner.bad_bytes == 5 + 8 and len(scanner.buffer) == 1  # kept: a header's start?
+
+
 def test_scanner_byte_by_byte_keeps_split_headers() -> None:
     stream = b"\x55" + b"".join(encode_binary(FMT, d) for d in (0.5, -0.5, 7.25))
     scanner = BinaryScanner(FMT)
