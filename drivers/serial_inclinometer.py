@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 from typing import Any
 
 import serial
@@ -43,6 +44,8 @@ MAX_DRAIN_READS = 32
 def binary_format(options: Section) -> BinaryFormat:
     """The ``format: binary`` keys of a serial section (header, frame_length, field, checksum)."""
     header = hex_bytes(options, "header", "55 53")
+    if not header:
+        raise options.error("header", "must be at least one byte, such as \"55 53\"")
     field = options.section("field")
     fmt_args: dict[str, Any] = {
         "header": header,
@@ -55,6 +58,12 @@ def binary_format(options: Section) -> BinaryFormat:
     field.finish()
     if fmt_args["scale"] == 0.0:
         raise field.error("scale", "must not be 0")
+    shortest = (len(header) + struct.calcsize(FIELD_TYPES[fmt_args["type"]])
+                + CHECKSUM_LENGTHS[fmt_args["checksum"]])
+    if fmt_args["frame_length"] < shortest:
+        raise options.error("frame_length", f"must be at least {shortest} (the header, a "
+                            f"{fmt_args['type']} field and the {fmt_args['checksum']} checksum), "
+                            f"not {fmt_args['frame_length']}")
     try:
         return BinaryFormat(**fmt_args)
     except ValueError as exc:

@@ -225,6 +225,10 @@ def test_open_failures_name_the_device(pty: tuple[int, str]) -> None:
     ({"bogus": 1}, "drivers.inclinometer.bogus"),
     ({"header": "zz"}, "drivers.inclinometer.header"),
     ({"field": {"offset": 6}}, "drivers.inclinometer.field.offset"),
+    ({"header": ""}, "drivers.inclinometer.header"),
+    ({"frame_length": 4}, "drivers.inclinometer.frame_length"),  # 2 + 2 + a 2-byte CRC
+    ({"frame_length": 5, "checksum": "sum8", "field": {"type": "int32le"}},
+     "drivers.inclinometer.frame_length"),
     ({"field": {"type": "int64le"}}, "drivers.inclinometer.field.type"),
     ({"checksum": "md5"}, "drivers.inclinometer.checksum"),
     ({"format": "ascii", "pattern": "(("}, "drivers.inclinometer.pattern"),
