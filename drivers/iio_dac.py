@@ -67,6 +67,13 @@ class IioDac(MotorOutput):
             raise options.error("raw_range", f"must be two integers [low, high], not [{lo:g}, "
                                 f"{hi:g}]")
         zero_raw = options.optional_integer("zero_raw", minval=int(lo), maxval=int(hi))
+        if zero_raw in (lo, hi):
+            # Zero torque at an end of the range leaves the DAC one direction of torque.
+            raise options.error("zero_raw", f"{zero_raw} is an end of raw_range [{lo:g}, "
+                                f"{hi:g}], so only one direction of torque can be commanded: "
+                                "set zero_raw to the code giving 0 V at the drive (the middle "
+                                "of the range behind a level-shifting amplifier) and "
+                                "amplifier_gain to the drive volts per DAC volt")
         motor = ctx.config.motor
         return cls(path, torque_per_volt=motor.torque_per_volt, sign=motor.sign,
                    raw_range=(int(lo), int(hi)),

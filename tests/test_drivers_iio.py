@@ -146,6 +146,8 @@ def test_open_failures_and_option_errors(tmp_path: Path) -> None:
         ({"path": str(tmp_path / "in_voltage0_raw")}, "path"),
         ({"raw_range": [10, 5]}, "raw_range"),
         ({"zero_raw": 5000}, "zero_raw"),
+        ({"zero_raw": 0}, "zero_raw"),  # a unipolar DAC's 0 V: one direction of torque only
+        ({"zero_raw": 4095}, "zero_raw"),
         ({"scale": -1}, "scale"),
         ({"gain": 2}, "gain"),
     ]
