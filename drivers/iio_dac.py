@@ -112,6 +112,12 @@ class IioDac(MotorOutput):
             self.offset = self._attribute(f"out_voltage{n}_offset", "out_voltage_offset") or 0.0
         if self.zero_raw_option is None:
             self.zero_raw = raw_for_millivolts(0.0, self.scale, self.offset, self.lo, self.hi)
+            if self.zero_raw in (self.lo, self.hi):
+                # 0 V at an end of the range: every torque of one sign would be clamped to zero
+                raise DriverError(
+                    f"motor: 0 V is code {self.zero_raw}, an end of raw_range for {self.path}: "
+                    "the motor could turn one way only; set drivers.motor.zero_raw and "
+                    "amplifier_gain for a unipolar DAC behind a level shifter")
         else:
             self.zero_raw = self.zero_raw_option
         self.zero_mv = millivolts_for_raw(self.zero_raw, self.scale, self.offset)

@@ -274,7 +274,7 @@ def test_zero_fails_loudly_when_the_write_fails(tmp_path: Path) -> None:
     cfg = write_config(tmp_path, drivers={
         "inclinometer": {"kind": "sim"}, "encoder": {"kind": "sim"},
         "motor": {"kind": "iio-dac", "path": str(dac / "out_voltage0_raw"),
-                  "raw_range": [0, 4095]},
+                  "raw_range": [0, 4095], "zero_raw": 2048},
         "allow_mixed": True})
     ok = gpcd("zero", "--config", str(cfg))
     assert ok.returncode == 0, ok.stderr

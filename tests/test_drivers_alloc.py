@@ -43,7 +43,8 @@ def test_counter_and_iio_dac(tmp_path: Path) -> None:
     (tmp_path / "out_voltage0_raw").write_text("0\n")
     (tmp_path / "out_voltage0_scale").write_text("4.8828125\n")
     encoder = make("encoder", "counter", {"path": str(tmp_path / "count")})
-    motor = make("motor", "iio-dac", {"path": str(tmp_path / "out_voltage0_raw")})
+    motor = make("motor", "iio-dac", {"path": str(tmp_path / "out_voltage0_raw"),
+                                      "zero_raw": 2048})
     with encoder, motor:
         def cycle() -> None:
             encoder.poll()  # type: ignore[attr-defined]

@@ -112,17 +112,18 @@ def test_configured_scale_and_missing_scale(tmp_path: Path) -> None:
 
 
 def test_a_powered_down_output_is_refused(tmp_path: Path) -> None:
-    path = iio_dir(tmp_path, {"out_voltage1_scale": "1", "out_voltage1_powerdown": "1"})
+    path = iio_dir(tmp_path, {"out_voltage1_scale": "1", "out_voltage1_powerdown": "1",
+                              "out_voltage1_offset": "-2048"})
     with pytest.raises(DriverError, match="out_voltage1_powerdown is 1"):
         dac(path).open()
     (path.parent / "out_voltage1_powerdown").write_text("0\n")
     with dac(path) as drv:
         drv.zero()
-        assert raw_of(path) == 0
+        assert raw_of(path) == 2048
 
 
 def test_lost_device_is_a_fault(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    path = iio_dir(tmp_path, {"out_voltage1_scale": "1"})
+    path = iio_dir(tmp_path, {"out_voltage1_scale": "1", "out_voltage1_offset": "-2048"})
     with dac(path) as drv:
         drv.write(0.1)
 
@@ -174,3 +175,23 @@ drivers:
     assert gpcd_main(["zero", "--config", str(config)]) == 0
     assert raw_of(path) == 2048
     assert "iio-dac" in capsys.readouterr().out
+
+
+def test_a_derived_zero_code_at_an_end_of_the_range_is_refused(tmp_path: Path) -> None:
+    """A unipolar DAC (no offset) without zero_raw: 0 V is code 0, so negative torques would all
+    be clamped to 0 V — the motor could push one way only. Refused at open, naming the fix."""
+    folder = tmp_path / "iio:device0"
+    folder.mkdir()
+    (folder / "out_voltage0_raw").write_text("0\n")
+    (folder / "out_voltage0_scale").write_text("0.805664062\n")
+    from drivers.base import DriverContext
+    from drivers.registry import build
+    from gpcd.config import parse
+
+    text = ("drivers:\n  inclinometer: {kind: sim}\n  encoder: {kind: sim}\n"
+            f"  motor: {{kind: iio-dac, path: '{folder / 'out_voltage0_raw'}', "
+            "raw_range: [0, 4095]}\n  allow_mixed: true\n")
+    config = parse(text, "t.yaml")
+    motor = build(config.drivers.motor, "motor", DriverContext(config, lambda: 0))
+    with pytest.raises(DriverError, match="one way only; set drivers.motor.zero_raw"):
+        motor.open()
