@@ -90,7 +90,6 @@ class ControlService:
         self.end_ns = end_ns
         self.step = make_step(config, gain if gain is not None else gain_for(config), supervisor)
         self.cycle_work = Cycle(drivers, self.step, config.motor.torque_per_volt, ring)
-        self.period_ns = round(config.controller.period_s * 1e9)
         self.stall_periods = max(1, math.ceil(config.safety.sensor_timeout_s
                                               / config.controller.period_s))
         self.first_deadline_ns: int | None = None
@@ -261,6 +260,7 @@ class ControlService:
             "period_s": self.config.controller.period_s,
             "pid": os.getpid(),
             "config": self.config.source,
+            "control_refused": 0 if self.server is None else self.server.refused,
             "telemetry": None if self.writer is None else {
                 "path": str(self.writer.path), "rows": self.writer.next_row,
                 "lost": self.writer.lost},

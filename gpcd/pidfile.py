@@ -40,12 +40,6 @@ class PidFile:
         os.write(fd, f"{os.getpid()}\n".encode())
         self._fd = fd
 
-    def rewrite(self) -> None:
-        """Write our (new) pid, after a fork for ``--detach``."""
-        if self._fd is not None:
-            os.ftruncate(self._fd, 0)
-            os.pwrite(self._fd, f"{os.getpid()}\n".encode(), 0)
-
     def release(self) -> None:
         if self._fd is None:
             return
