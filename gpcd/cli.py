@@ -86,6 +86,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (RuntimeFailure, DriverError) as exc:
         print(f"gpcd: {exc}", file=sys.stderr)
         return EXIT_FAILURE
+    except OSError as exc:  # a state or runtime folder that cannot be written, say
+        print(f"gpcd: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        return EXIT_FAILURE
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:

@@ -335,6 +335,7 @@ def _run(config: Config, options: Options, stop: StopRequest,
     report: rt.RealtimeReport | None = None
     notifier = Notifier.from_environ()
     status = EXIT_FAULT
+    marked = False
     try:
         for d in drivers.all():
             d.open()
@@ -343,6 +344,11 @@ def _run(config: Config, options: Options, stop: StopRequest,
         if drivers.motor.fault_reason is not None:
             raise DriverError(f"the motor cannot be zeroed: {drivers.motor.fault_reason}")
         latched = faultlatch.load(state)
+        left_behind = faultlatch.mark_running(state)
+        marked = True
+        if left_behind and latched is None:
+            latched = faultlatch.UNCLEAN_END
+            faultlatch.persist(state, latched)
         armed = config.safety.arming == "auto"
         supervisor = Supervisor(armed=armed, fault_reason=None if latched is None
                                 else f"latched from an earlier run: {latched}")
@@ -401,4 +407,6 @@ def _run(config: Config, options: Options, stop: StopRequest,
         if server is not None:
             _attempt(log, "control socket close", server.close)
         _attempt(log, "notify close", notifier.close)
+        if marked:  # the exit path ran: the next start need not assume the worst
+            _attempt(log, "running marker", lambda: faultlatch.clear_running(state))
         _attempt(log, "pid file release", pidfile.release)

@@ -1,7 +1,9 @@
 """The fault latch on disk: a fault survives a restart until ``gpcd reset``.
 
 A watchdog restart must never re-engage a motor with nobody there, so the daemon writes the
-fault's reason to the state directory the moment it latches, and reads it back on start.
+fault's reason to the state directory the moment it latches, and reads it back on start. A run
+that ends without its exit path (SIGKILL, a watchdog abort, a power cut) cannot write anything
+then, so a marker written at start and removed by a clean exit stands in for it.
 """
 
 from __future__ import annotations
@@ -11,7 +13,9 @@ import os
 import time
 from pathlib import Path
 
-from gpcd.paths import FAULT_FILE
+from gpcd.paths import FAULT_FILE, RUNNING_FILE
+
+UNCLEAN_END = "the previous run ended without a safe stop (killed, a watchdog abort, a power cut)"
 
 
 def path(state_dir: Path) -> Path:
@@ -56,3 +60,20 @@ def clear(state_dir: Path) -> bool:
     except FileNotFoundError:
         return False
     return True
+
+
+def mark_running(state_dir: Path) -> bool:
+    """Write the running marker; True if an earlier run had left one behind."""
+    state_dir.mkdir(parents=True, exist_ok=True)
+    marker = state_dir / RUNNING_FILE
+    left_behind = marker.exists()
+    marker.write_text(f"{os.getpid()}\n")
+    return left_behind
+
+
+def clear_running(state_dir: Path) -> None:
+    """Remove the running marker: the last step of a clean exit."""
+    try:
+        (state_dir / RUNNING_FILE).unlink()
+    except FileNotFoundError:
+        pass

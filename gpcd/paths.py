@@ -11,6 +11,7 @@ from gpcd.config import RuntimeConfig
 PID_FILE = "gpcd.pid"
 SOCKET_FILE = "control.sock"
 FAULT_FILE = "fault.json"
+RUNNING_FILE = "running"
 
 
 def runtime_dir(cfg: RuntimeConfig, environ: Mapping[str, str] = os.environ) -> Path:

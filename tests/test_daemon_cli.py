@@ -19,6 +19,7 @@ import yaml
 
 from gpcd import faultlatch
 from gpcd.cli import main as cli_main
+from gpcd.control import NoDaemon, request
 
 GPCD = [sys.executable, "-m", "gpcd"]
 
@@ -42,10 +43,18 @@ def gpcd(*args: str, timeout: float = 20.0, env: dict[str, str] | None = None
                           env=env)
 
 
+def answers(sock: Path) -> bool:
+    try:
+        return bool(request(sock, "status", timeout_s=1.0)["ok"])
+    except (NoDaemon, TimeoutError):
+        return False
+
+
 def wait_for_socket(tmp: Path, proc: subprocess.Popen[str], timeout: float = 15.0) -> None:
+    """Until the daemon answers (a socket file left by a killed one does not count)."""
     sock = tmp / "run" / "control.sock"
     deadline = time.monotonic() + timeout
-    while not sock.exists():
+    while not answers(sock):
         if proc.poll() is not None:
             err = proc.stderr.read() if proc.stderr else ""
             raise AssertionError(f"daemon exited {proc.returncode}: {err}")
@@ -285,3 +294,24 @@ def test_zero_fails_loudly_when_the_write_fails(tmp_path: Path) -> None:
     bad = gpcd("zero", "--config", str(cfg))
     assert bad.returncode == 1 and bad.stderr.count("\n") == 1, bad.stderr
     assert "at zero" not in bad.stdout
+
+
+def test_a_killed_daemon_leaves_a_fault_for_the_next_start(tmp_path: Path, daemon: Any) -> None:
+    """SIGKILL runs no exit path: the marker it leaves is latched at the next start, so a
+    watchdog restart of an auto-armed daemon does not re-engage with nobody there."""
+    cfg = write_config(tmp_path, sim={"initial_tilt_deg": 0.0})
+    proc = daemon(cfg)
+    proc.kill()
+    proc.wait(timeout=5)
+    proc = daemon(cfg)
+    status = json.loads(gpcd("status", "--json", "--config", str(cfg)).stdout)
+    assert status["state"] == "fault" and "without a safe stop" in status["fault_reason"]
+    assert gpcd("reset", "--config", str(cfg)).returncode == 0
+    assert gpcd("stop", "--config", str(cfg)).returncode == 0
+    assert proc.wait(timeout=5) == 0
+    # a clean stop leaves neither the marker nor a latch: the next start is not faulted
+    proc = daemon(cfg)
+    status = json.loads(gpcd("status", "--json", "--config", str(cfg)).stdout)
+    assert status["state"] == "running"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=5) == 0
