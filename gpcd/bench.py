@@ -21,14 +21,12 @@ from drivers.base import DriverContext, Sample
 from drivers.registry import build_all
 from gpcd import logs, rt
 from gpcd.config import Config
-from gpcd.control import ControlServer
 from gpcd.cycle import make_step
-from gpcd.daemon import RING_SECONDS, ControlService
+from gpcd.daemon import ControlService, build_service
 from gpcd.design import gain_for
 from gpcd.loop import Loop, LoopStats, percentiles, sleep_then_spin
 from gpcd.safety import RUNNING, Supervisor
 from gpcd.sdnotify import Notifier
-from gpcd.telemetry import CsvWriter, TelemetryRing
 
 BLOCK_S = 0.25
 """Length of one bare or full block [s]."""
@@ -75,17 +73,12 @@ class _Block:
         return self.service.slack(next_deadline_ns) and self.service.clock() < self.end_ns
 
 
-def _full_service(config: Config, workdir: Path, clock: Any) -> tuple[ControlService, Any]:
-    drivers = build_all(DriverContext(config, clock))
-    ring = TelemetryRing(max(64, round(RING_SECONDS / config.controller.period_s)), True)
-    writer = CsvWriter(workdir / "telemetry.csv", ring, max_bytes=50_000_000, keep=1)
-    stats = LoopStats(round(config.controller.period_s * 1e9))
-    service = ControlService(config, drivers, Supervisor(armed=True), clock, writer=writer,
-                             ring=ring, server=None, notifier=Notifier.from_environ({}),
-                             state_dir=None, stats=stats, log=logs.silent())
-    server = ControlServer(workdir / "control.sock", service.handle)
-    service.server = server
-    return service, (writer, server)
+def _full_service(config: Config, workdir: Path, clock: Any) -> ControlService:
+    """The daemon's own wiring (telemetry file, control socket) on sim drivers, silent."""
+    return build_service(config, build_all(DriverContext(config, clock)), Supervisor(armed=True),
+                         clock, telemetry_path=workdir / "telemetry.csv",
+                         socket_path=workdir / "control.sock",
+                         notifier=Notifier.from_environ({}), state_dir=None, log=logs.silent())
 
 
 def _summary(lat_us: np.ndarray, late_threshold_us: float) -> dict[str, Any]:
@@ -139,15 +132,17 @@ def run(config: Config, period_s: float, duration_s: float) -> dict[str, Any]:
                     loop.run(_Bare(clock, clock() + round(BLOCK_S * 1e9)))
                     bare_lat.append(stats.latencies_us())
                     continue
-                service, (writer, server) = _full_service(cfg, Path(tmp), clock)
+                service = _full_service(cfg, Path(tmp), clock)
                 service.stats = stats
                 loop.on_overrun = service.on_overrun
                 end = clock() + round(BLOCK_S * 1e9)
                 try:
                     loop.run(_Block(service, end))
                 finally:
-                    writer.close()
-                    server.close()
+                    if service.writer is not None:
+                        service.writer.close()
+                    if service.server is not None:
+                        service.server.close()
                 full_lat.append(stats.latencies_us())
                 full_work.append(stats.work_us())
                 overruns += stats.overruns

@@ -271,6 +271,29 @@ class ControlService:
         }
 
 
+def build_service(config: Config, drivers: Drivers, supervisor: Supervisor, clock: Any, *,
+                  telemetry_path: Path | None, socket_path: Path, notifier: Notifier,
+                  state_dir: Path | None, **extra: Any) -> ControlService:
+    """The daemon's service on ``drivers``, with its telemetry ring and writer and its control
+    socket (``service.server``): one wiring for ``gpcd start`` and ``gpcd bench``."""
+    ring = TelemetryRing(max(64, round(RING_SECONDS / config.controller.period_s)),
+                         with_truth=getattr(drivers.inclinometer, "truth", None) is not None)
+    t = config.runtime.telemetry
+    writer = None if telemetry_path is None else CsvWriter(
+        telemetry_path, ring, max_bytes=t.max_bytes, keep=t.keep)
+    stats = LoopStats(round(config.controller.period_s * 1e9))
+    service = ControlService(config, drivers, supervisor, clock, writer=writer, ring=ring,
+                             server=None, notifier=notifier, state_dir=state_dir, stats=stats,
+                             **extra)
+    try:
+        service.server = ControlServer(socket_path, service.handle)
+    except BaseException:
+        if writer is not None:
+            writer.close()
+        raise
+    return service
+
+
 def _attempt(log: Any, what: str, action: Callable[[], object]) -> bool:
     """Run one step of the exit path; a failure is logged and never skips the next step."""
     try:
@@ -330,7 +353,6 @@ def _run(config: Config, options: Options, stop: StopRequest,
     pidfile.acquire()
     log = logs.get()
     opened: list[Any] = []
-    server: ControlServer | None = None
     service: ControlService | None = None
     report: rt.RealtimeReport | None = None
     notifier = Notifier.from_environ()
@@ -352,27 +374,20 @@ def _run(config: Config, options: Options, stop: StopRequest,
         armed = config.safety.arming == "auto"
         supervisor = Supervisor(armed=armed, fault_reason=None if latched is None
                                 else f"latched from an earlier run: {latched}")
-        period_ns = round(config.controller.period_s * 1e9)
-        ring = TelemetryRing(max(64, round(RING_SECONDS / config.controller.period_s)),
-                             with_truth=getattr(drivers.inclinometer, "truth", None) is not None)
         tpath = paths.telemetry_path(config.runtime.telemetry.path)
-        writer = None if tpath is None else CsvWriter(
-            tpath, ring, max_bytes=config.runtime.telemetry.max_bytes,
-            keep=config.runtime.telemetry.keep)
-        stats = LoopStats(period_ns)
         end_ns = None if options.duration_s is None else clock() + round(options.duration_s * 1e9)
-        service = ControlService(config, drivers, supervisor, clock, writer=writer, ring=ring,
-                                 server=None, notifier=notifier, state_dir=state, stats=stats,
-                                 end_ns=end_ns, gain=gain, stop=stop, on_ready=on_ready)
-        server = ControlServer(runtime / paths.SOCKET_FILE, service.handle)
-        service.server = server
+        service = build_service(config, drivers, supervisor, clock, telemetry_path=tpath,
+                                socket_path=runtime / paths.SOCKET_FILE, notifier=notifier,
+                                state_dir=state, end_ns=end_ns, gain=gain, stop=stop,
+                                on_ready=on_ready)
+        stats = service.stats
         log.info("starting", config=config.source, pid=os.getpid(), runtime_dir=str(runtime),
                  state=supervisor.state_name, fault=supervisor.fault_reason,
                  dry_run=options.dry_run, telemetry=str(tpath) if tpath else None)
         report = rt.apply(config.runtime.realtime)
         for warning in report.warnings:
             log.warning("realtime", detail=warning)
-        loop = Loop(period_ns, clock, sleep_then_spin(clock), stats, service.on_overrun)
+        loop = Loop(stats.period_ns, clock, sleep_then_spin(clock), stats, service.on_overrun)
         clock.start()
         try:
             loop.run(service)
@@ -397,15 +412,16 @@ def _run(config: Config, options: Options, stop: StopRequest,
                 status = EXIT_FAULT
         if report is not None:
             _attempt(log, "realtime release", lambda: rt.release(report))
-        _attempt(log, "notify", notifier.stopping)
+        if service is None or not service.stop_announced:
+            _attempt(log, "notify", notifier.stopping)
         for d in reversed(opened):
             _attempt(log, f"{d.role} close", d.close)
         if service is not None:
             for w in (service.writer, service.failed_writer):
                 if w is not None:
                     _attempt(log, "telemetry close", w.close)
-        if server is not None:
-            _attempt(log, "control socket close", server.close)
+        if service is not None and service.server is not None:
+            _attempt(log, "control socket close", service.server.close)
         _attempt(log, "notify close", notifier.close)
         if marked:  # the exit path ran: the next start need not assume the worst
             _attempt(log, "running marker", lambda: faultlatch.clear_running(state))
