@@ -42,19 +42,37 @@ class NoiseBlock:
         return self.values[i]
 
 
-class InclinometerSim:
+class _Awaiting:
+    """The newest sample that has arrived, waiting in ``value``/``stamp_ns`` until polled."""
+
+    __slots__ = ("value", "stamp_ns", "fresh")
+    value: float
+    stamp_ns: int
+    fresh: bool
+
+    def _take(self, sample: Sample) -> bool:
+        """Hand the waiting sample to ``sample``; False if none arrived since the last take."""
+        if not self.fresh:
+            return False
+        sample.value = self.value
+        sample.stamp_ns = self.stamp_ns
+        self.fresh = False
+        return True
+
+
+class InclinometerSim(_Awaiting):
     """θ1 + bias through a first-order low-pass (``bandwidth_hz``), plus white noise, rounded to
     the resolution, taken at ``rate_hz`` and delivered ``latency_s`` later.
 
-    The low-pass is updated on an internal tick of at least :data:`FILTER_TICK_HZ`, exactly for
-    an input linear over the tick (trapezoidal input, exponential decay); samples are taken on
+    The low-pass is updated on an internal tick of at least :data:`FILTER_TICK_HZ`: exponential
+    decay over the tick, driven by the input's trapezoidal mean over it; samples are taken on
     every ``decimation``-th tick. Samples in flight sit in a small preallocated ring; the newest
     one that has arrived waits in ``value``/``stamp_ns`` until polled, older arrivals are dropped.
     """
 
     __slots__ = ("tick_ns", "decimation", "phase", "next_ns", "latency_ns", "decay", "bias",
                  "noise", "resolution", "noise_block", "state", "last_input", "started",
-                 "ring_value", "ring_arrival", "head", "tail", "value", "stamp_ns", "fresh")
+                 "ring_value", "ring_arrival", "head", "tail")
 
     def __init__(self, model: InclinometerModel, rng: np.random.Generator, start_ns: int) -> None:
         period_ns = 1e9 / model.rate_hz
@@ -114,18 +132,13 @@ class InclinometerSim:
         """Put the newest sample arrived by ``now_ns`` [ns] into ``sample``, stamped with its
         arrival; False if none arrived since the last poll."""
         self._deliver(now_ns)
-        if not self.fresh:
-            return False
-        sample.value = self.value
-        sample.stamp_ns = self.stamp_ns
-        self.fresh = False
-        return True
+        return self._take(sample)
 
 
-class EncoderSim:
+class EncoderSim(_Awaiting):
     """θ2 quantised to ``counts_per_rev`` (an incremental count, floor), taken at ``rate_hz``."""
 
-    __slots__ = ("period_ns", "next_ns", "step", "value", "stamp_ns", "fresh")
+    __slots__ = ("period_ns", "next_ns", "step")
 
     def __init__(self, model: EncoderModel, start_ns: int) -> None:
         self.period_ns = max(1, round(1e9 / model.rate_hz))
@@ -142,12 +155,8 @@ class EncoderSim:
         self.next_ns = t_ns + self.period_ns
 
     def poll(self, sample: Sample) -> bool:
-        if not self.fresh:
-            return False
-        sample.value = self.value
-        sample.stamp_ns = self.stamp_ns
-        self.fresh = False
-        return True
+        """Put the newest sample into ``sample``; False if none was taken since the last poll."""
+        return self._take(sample)
 
 
 class DriveSim:
