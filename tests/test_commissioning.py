@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import select
 import subprocess
 import sys
 import time
@@ -16,17 +15,17 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from drivertools import GPCD, close_rig, emulated_rig, wait_for_frames
 
 from drivers.base import DriverContext
 from drivers.registry import build_all
 from gpcd.cli import main as gpcd_main
 from gpcd.clock import VirtualClock
 from gpcd.commands.jog import Recording, assess, run_jog
-from gpcd.config import Config, load, parse
+from gpcd.config import Config, load
 from sim.emulator import Emulator, EmulatorOptions
 
 ROOT = Path(__file__).resolve().parent.parent
-GPCD = [sys.executable, "-m", "gpcd"]
 
 
 def jog_in_process(tmp_path: Path, motor_sign: int, encoder_sign: int,
@@ -34,28 +33,19 @@ def jog_in_process(tmp_path: Path, motor_sign: int, encoder_sign: int,
     clock = VirtualClock(10**9)
     options = EmulatorOptions(hold_deg=0.0, motor_sign=motor_sign, encoder_sign=encoder_sign,
                               hold_stiffness_nm_per_rad=stiffness)
-    emulator = Emulator(Config(), tmp_path / "rig", options, clock=clock)
-    emulator.open()
-    config = parse(emulator.rig_config(), "<emitted>")
-    drivers = build_all(DriverContext(config, clock))
-    for d in drivers.all():
-        d.open()
-    serial = drivers.inclinometer.serial  # type: ignore[attr-defined]
+    emulator, _, drivers = emulated_rig(tmp_path / "rig", options, clock)
 
     def wait_until(deadline_ns: int) -> None:
         while clock() < deadline_ns:
             clock.advance(1_000_000)
             emulator.tick()
-        if not serial.in_waiting:
-            select.select([serial.fd], [], [], 0.2)  # the pty's kernel worker hands it over
+        wait_for_frames(drivers)
 
     try:
         rec = run_jog(drivers.inclinometer, drivers.encoder, drivers.motor, clock, wait_until,
                       torque_nm=0.05, pulse_s=0.2, period_s=0.01, max_wheel_speed_rad_s=1500)
     finally:
-        for d in drivers.all():
-            d.close()
-        emulator.close()
+        close_rig(emulator, drivers)
     return rec, emulator
 
 

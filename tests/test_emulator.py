@@ -8,10 +8,8 @@ virtual bus, the CAN encoder and motor against an emulated CANopen drive.
 from __future__ import annotations
 
 import math
-import select
 import signal
 import subprocess
-import sys
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -21,10 +19,11 @@ from pathlib import Path
 import can
 import pytest
 import yaml
+from drivertools import GPCD, close_rig, emulated_rig, wait_for_frames
 
 from drivers import canopen
 from drivers.base import DriverContext, Inclinometer, Sample
-from drivers.registry import Drivers, build, build_all
+from drivers.registry import Drivers, build
 from gpcd.clock import VirtualClock
 from gpcd.config import Config, parse
 from gpcd.cycle import Cycle, make_step
@@ -69,11 +68,7 @@ class Loop:
             for _ in range(PERIOD_NS // TICK_NS):
                 self.clock.advance(TICK_NS)
                 self.emulator.tick()
-            serial = getattr(self.drivers.inclinometer, "serial", None)
-            if serial is not None and not serial.in_waiting:
-                # The pty hands bytes over on a kernel worker: wait for this period's frames
-                # (on a virtual clock, real time passes only here).
-                select.select([serial.fd], [], [], 0.2)
+            wait_for_frames(self.drivers)
             self.cycle.control(self.clock())
             if run is not None:
                 run.tilt_deg.append(math.degrees(self.emulator.body.plant.theta1))
@@ -83,19 +78,12 @@ class Loop:
 
 def sysfs_loop(tmp_path: Path, options: EmulatorOptions) -> tuple[Loop, Config]:
     clock = VirtualClock(10**9)
-    emulator = Emulator(Config(), tmp_path / "rig", options, clock=clock)
-    emulator.open()
-    config = parse(emulator.rig_config(), "<emitted>")
-    drivers = build_all(DriverContext(config, clock))
-    for d in drivers.all():
-        d.open()
+    emulator, config, drivers = emulated_rig(tmp_path / "rig", options, clock)
     return Loop(config, emulator, drivers, clock), config
 
 
 def close(loop: Loop) -> None:
-    for d in loop.drivers.all():
-        d.close()
-    loop.emulator.close()
+    close_rig(loop.emulator, loop.drivers)
 
 
 def test_emitted_config_names_the_real_drivers(tmp_path: Path) -> None:
@@ -244,7 +232,6 @@ def test_push_parsing() -> None:
             Push.parse(bad)
 
 
-GPCD = [sys.executable, "-m", "gpcd"]
 PUSH_AT_S = 3.5
 
 
