@@ -116,3 +116,13 @@ class MotorOutput(Driver):
     def zero(self) -> None:
         """Command zero torque: every exit path calls this."""
         self.write(0.0)
+
+    @property
+    def zero_failed(self) -> bool:
+        """The last :meth:`zero` may not have reached the device, so the torque may not be 0.
+
+        Drivers report a failed write as their :attr:`fault_reason`; without finer knowledge
+        any fault may be one. A driver whose faults can also be something else (a CAN drive's
+        lost heartbeat, after which the zero still went out) overrides this with what it knows.
+        """
+        return self.fault_reason is not None

@@ -3,12 +3,20 @@
 The TPDO (default COB-ID 0x180 + node_id) carries the position at byte ``offset``: an EPOS
 drive's 0x6064 "position actual value" (``type: int32``) or a CiA 406 encoder's 0x6004
 (``type: uint32``, wrapping at its total measuring range 0x6002: ``range`` counts). Either is
-unwrapped by the shortest signed difference. ``sync: true`` makes the host the SYNC producer at
-the control period (one SYNC per poll) for drives whose TPDO is synchronous; the answer to a
-cycle's SYNC is read the next cycle, so its stamp is one period late, and consistently so. The
-node's heartbeat (0x700 + node_id; enable the drive's producer, object 0x1017) is watched; its
-loss is a fault. Messages are stamped on arrival with the loop's clock, not python-can's
-wall-clock stamps.
+unwrapped by the shortest signed difference.
+
+``sync: true`` makes the host the SYNC producer at the control period, for a drive whose TPDO is
+synchronous (transmission type 1: it samples the position at each SYNC and sends it). Each poll
+first drains the bus, then sends SYNC, in that order: the answer to cycle k's SYNC is read by the
+drain of cycle k + 1 (or by the motor's drain after its write in cycle k, whichever comes first
+— it makes no difference), and is stamped with the time cycle k's SYNC was sent, which is when
+the drive sampled it. So the stamps are spaced exactly as the SYNCs, the value is one period old
+and its stamp says so. An answer later than the next SYNC would be stamped one period too late.
+SYNC goes on after a fault, so that a drive applying its RPDO at SYNC receives the zero.
+
+Without ``sync`` (an asynchronous TPDO, sent on the drive's event timer) a position is stamped on
+arrival with the loop's clock, not python-can's wall-clock stamps. The node's heartbeat (0x700 +
+node_id; enable the drive's producer, object 0x1017) is watched; its loss is a fault.
 """
 
 from __future__ import annotations
@@ -19,7 +27,7 @@ import can
 
 from drivers.base import DriverContext, Sample, WheelEncoder
 from drivers.canbus import CanLink, HeartbeatWatch, link_options
-from drivers.canopen import HEARTBEAT, NMT, NMT_START, SYNC, TPDO1, decode_int, encode_nmt
+from drivers.canopen import HEARTBEAT, NMT, NMT_START, TPDO1, decode_int, encode_nmt
 from drivers.unwrap import Unwrapper
 from gpcd.configreader import Section
 
@@ -39,8 +47,9 @@ class CanEncoder(WheelEncoder):
         self.rad_per_count = sign * 2.0 * math.pi / counts_per_rev
         self.unwrapper = Unwrapper(range_counts)
         self.range_counts = range_counts
-        self.sync_message = can.Message(arbitration_id=SYNC, data=b"", is_extended_id=False) \
-            if sync else None
+        self.sync = sync
+        if sync:
+            link.produces_sync = True
         self.nmt_start = nmt_start
         self.heartbeat = HeartbeatWatch(node_id, round(heartbeat_timeout_s * 1e9), link.clock)
         self.sample = Sample()
@@ -89,16 +98,18 @@ class CanEncoder(WheelEncoder):
             return
         s = self.sample
         s.value = self.unwrapper.update(raw) * self.rad_per_count
-        s.stamp_ns = now_ns
+        # Synchronous: sampled at the SYNC it answers, whenever the drain picked it up.
+        sync_ns = self.link.sync_ns
+        s.stamp_ns = sync_ns if self.sync and sync_ns else now_ns
         self.fresh = True
 
     def poll(self) -> Sample | None:
+        link = self.link
+        link.pump()
+        if self.sync:
+            link.send_sync()
         if self.fault_reason is not None:
             return None
-        link = self.link
-        if self.sync_message is not None:
-            link.send(self.sync_message)
-        link.pump()
         reason = link.fault_reason or self.heartbeat.check(link.clock())
         if reason is not None:
             self.fault_reason = reason

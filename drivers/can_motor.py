@@ -7,6 +7,12 @@ The RPDO (default COB-ID 0x200 + node_id) holds the setpoint at ``offset`` as ``
 the type's range. Configure the drive's own RPDO timeout (an EPOS's "RPDO timeout", a CiA 402
 drive's heartbeat consumer) so that it stops the motor when this host dies: the host cannot
 write zero after a SIGKILL or a kernel crash. The node's heartbeat is watched as the encoder's.
+
+A drive whose RPDO is synchronous (transmission type 1) applies a setpoint at the next SYNC: the
+next cycle's, from the encoder's poll. :meth:`CanMotor.zero` is followed by no cycle, so on a
+link whose encoder produces SYNC it sends one itself after the zero setpoint.
+:attr:`CanMotor.zero_failed` says whether that zero (and its SYNC) could be sent, apart from
+:attr:`fault_reason`, which also holds a lost heartbeat or a bus-off.
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ import math
 import can
 
 from drivers.base import DriverContext, MotorOutput
-from drivers.canbus import CanLink, HeartbeatWatch, link_options
+from drivers.canbus import CanLink, HeartbeatWatch, encoder_produces_sync, link_options
 from drivers.canopen import HEARTBEAT, RPDO1, int_range, pack_int_into
 from gpcd.configreader import Section
 
@@ -39,11 +45,14 @@ class CanMotor(MotorOutput):
         self.heartbeat = HeartbeatWatch(node_id, round(heartbeat_timeout_s * 1e9), link.clock)
         self.writes = 0
         self.last_setpoint = 0
+        self.unsent_zero = False
         link.subscribe(HEARTBEAT + node_id, self.heartbeat.on_message)
 
     @classmethod
     def from_options(cls, options: Section, ctx: DriverContext) -> CanMotor:
         link = link_options(options, ctx)
+        if encoder_produces_sync(ctx, link):
+            link.produces_sync = True  # known before the encoder is built, or when it never is
         mode = options.choice("mode", "current", ("current", "torque"))
         if mode == "current":
             if not options.has("torque_constant_nm_per_a"):
@@ -81,13 +90,25 @@ class CanMotor(MotorOutput):
         link = self.link
         value = self.setpoint(torque_nm)
         pack_int_into(self.message.data, value, self.type, self.offset)
-        link.send(self.message)
+        self.unsent_zero = not link.send(self.message) and value == 0
         self.last_setpoint = value
         self.writes += 1
         # The encoder usually drains the bus first; with a motor alone on its bus this does.
         link.pump()
         if self.fault_reason is None:
             self.fault_reason = link.fault_reason or self.heartbeat.check(link.clock())
+
+    def zero(self) -> None:
+        """Send the zero setpoint, then SYNC when the link produces it, so that a drive with a
+        synchronous RPDO applies the zero now rather than at a SYNC that never comes."""
+        self.write(0.0)
+        if self.link.produces_sync and not self.link.send_sync():
+            self.unsent_zero = True
+
+    @property
+    def zero_failed(self) -> bool:
+        """The last write was a zero that could not be sent (its RPDO, or the SYNC after it)."""
+        return self.unsent_zero
 
     def counters(self) -> dict[str, int]:
         return {"writes": self.writes, "setpoint": self.last_setpoint,

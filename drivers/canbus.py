@@ -3,8 +3,10 @@
 The encoder and the motor usually sit on one bus (often one drive): they share a :class:`CanLink`
 through ``DriverContext.shared``, so an interface that allows one handle per channel works and
 every received message is seen once. Each driver's poll or write drains the receive queue
-without waiting (:meth:`CanLink.pump`: the first in a cycle finds the messages) and hands each
-message to the handlers registered for its COB-ID. No CAN filters are set: interfaces that
+without waiting (:meth:`CanLink.pump`) and hands each message to the handlers registered for its
+COB-ID, with its arrival time. Which drain picks a message up depends on when it arrived, so
+nothing may depend on it: a synchronous TPDO is stamped with the time of the SYNC it answers
+(:attr:`CanLink.sync_ns`), not with its arrival. No CAN filters are set: interfaces that
 filter in software would end a ``recv(0)`` drain at the first message filtered out. Error
 frames are counted; error-passive is a warning, bus-off a fault of every driver on the link.
 
@@ -30,6 +32,7 @@ from drivers.canopen import (
     ERROR_WARNING,
     NMT_STATES,
     OPERATIONAL,
+    SYNC,
     decode_error_frame,
     decode_heartbeat,
 )
@@ -47,14 +50,19 @@ MAX_STALE_MESSAGES = 4096
 MAX_SEND_FAILURES = 3
 """Consecutive failed sends before the link is a fault (one is a full queue, three a dead bus)."""
 
+DEFAULT_INTERFACE = "socketcan"
+DEFAULT_CHANNEL = "can0"
+
 
 class CanLink:
     """A python-can bus opened by the first driver and shut by the last."""
 
-    def __init__(self, interface: str, channel: str, bitrate: int | None, clock: Clock) -> None:
+    def __init__(self, interface: str, channel: str, bitrate: int | None, clock: Clock,
+                 port: int | None = None) -> None:
         self.interface = interface
         self.channel = channel
         self.bitrate = bitrate
+        self.port = port
         self.clock = clock
         self.bus: can.BusABC | None = None
         self.users = 0
@@ -69,6 +77,12 @@ class CanLink:
         self.fresh = False
         self.send_failures = 0
         self.consecutive_send_failures = 0
+        self.produces_sync = False
+        """This host is the link's SYNC producer (a CAN encoder with ``sync: true``)."""
+        self.sync_ns = 0
+        """When the last SYNC was sent [ns, the loop's clock]; 0 before the first."""
+        self.syncs = 0
+        self.sync_message = can.Message(arbitration_id=SYNC, data=b"", is_extended_id=False)
 
     @property
     def name(self) -> str:
@@ -83,6 +97,8 @@ class CanLink:
                                       "receive_own_messages": False}
             if self.bitrate is not None:
                 kwargs["bitrate"] = self.bitrate
+            if self.port is not None:
+                kwargs["port"] = self.port
             try:
                 self.bus = can.Bus(**kwargs)
             except (can.CanError, OSError, ValueError, ImportError, NotImplementedError) as exc:
@@ -160,11 +176,12 @@ class CanLink:
         elif state == ERROR_ACTIVE:
             self.warning = None
 
-    def send(self, msg: can.Message) -> None:
-        """Send without waiting; repeated failures make the link a fault."""
+    def send(self, msg: can.Message) -> bool:
+        """Send without waiting; whether it was handed to the interface. Repeated failures make
+        the link a fault."""
         bus = self.bus
         if bus is None:
-            return
+            return False
         try:
             # Tried even after a fault: a zero setpoint may still get through.
             bus.send(msg, timeout=0.0)
@@ -174,31 +191,52 @@ class CanLink:
             if self.consecutive_send_failures >= MAX_SEND_FAILURES:
                 self.fault_reason = (f"CAN bus {self.name}: {self.consecutive_send_failures} "
                                      f"sends failed in a row: {exc}")
-            return
+            return False
         self.consecutive_send_failures = 0
+        return True
+
+    def send_sync(self) -> bool:
+        """Send SYNC (COB-ID 0x080, no data) and note when: a drive samples its synchronous
+        TPDOs and applies its synchronous RPDOs at SYNC. Whether it was sent."""
+        self.sync_ns = self.clock()
+        self.syncs += 1
+        return self.send(self.sync_message)
 
     def counters(self) -> dict[str, int]:
         return {"received": self.received, "foreign": self.foreign, "stale": self.stale,
+                "syncs": self.syncs,
                 "error_frames": self.error_frames,
                 "error_passive": self.error_passive, "send_failures": self.send_failures}
 
 
 def link_options(options: Section, ctx: DriverContext) -> CanLink:
-    """The link named by a CAN driver's ``interface``, ``channel``, ``bitrate`` keys, shared with
-    the other CAN drivers of ``ctx``."""
-    interface = options.string("interface", "socketcan")
-    channel = options.string("channel", "can0")
+    """The link named by a CAN driver's ``interface``, ``channel``, ``bitrate`` and ``port``
+    (python-can's ``udp_multicast`` only) keys, shared with the other CAN drivers of ``ctx``."""
+    interface = options.string("interface", DEFAULT_INTERFACE)
+    channel = options.string("channel", DEFAULT_CHANNEL)
     bitrate = options.optional_integer("bitrate", minval=10_000, maxval=1_000_000)
-    key = f"can.link:{interface}:{channel}"
+    port = options.optional_integer("port", minval=1, maxval=65535)
+    key = f"can.link:{interface}:{channel}:{port}"
     link: CanLink | None = ctx.shared.get(key)
     if link is None:
-        link = ctx.shared[key] = CanLink(interface, channel, bitrate, ctx.clock)
+        link = ctx.shared[key] = CanLink(interface, channel, bitrate, ctx.clock, port)
     elif bitrate is not None and link.bitrate is not None and bitrate != link.bitrate:
         raise options.error("bitrate", f"{bitrate} differs from the {link.bitrate} of another "
                             f"driver on {interface}:{channel}")
     elif link.bitrate is None:
         link.bitrate = bitrate
     return link
+
+
+def encoder_produces_sync(ctx: DriverContext, link: CanLink) -> bool:
+    """Whether the config's encoder is a CAN encoder on ``link`` with ``sync: true``: a motor
+    built alone (``gpcd zero``) then knows its drive applies setpoints at SYNC."""
+    spec = ctx.config.drivers.encoder
+    if spec.kind != "can" or spec.options.get("sync") is not True:
+        return False
+    opts = spec.options
+    return (opts.get("interface", DEFAULT_INTERFACE), opts.get("channel", DEFAULT_CHANNEL),
+            opts.get("port")) == (link.interface, link.channel, link.port)
 
 
 class HeartbeatWatch:

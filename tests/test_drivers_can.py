@@ -8,6 +8,7 @@ interface as a bus whose receive raises.
 from __future__ import annotations
 
 import math
+import random
 import uuid
 from collections.abc import Iterator
 from typing import Any
@@ -20,8 +21,9 @@ from drivers import canopen
 from drivers.can_encoder import CanEncoder
 from drivers.can_motor import CanMotor
 from gpcd.clock import VirtualClock
-from gpcd.config import Config, MotorConfig
+from gpcd.config import Config, DriversConfig, DriverSpec, MotorConfig
 from gpcd.configreader import ConfigError
+from gpcd.estimator import DifferenceChannel
 
 NODE = 3
 
@@ -241,6 +243,165 @@ def test_sync_producer_and_nmt_start(channel: str, node: can.BusABC) -> None:
             drv.poll()
         syncs = [m for m in iter(lambda: node.recv(0.01), None)]
         assert [(m.arbitration_id, len(m.data)) for m in syncs] == [(canopen.SYNC, 0)] * 3
+        assert drv.counters()["syncs"] == 3
+
+
+def test_sync_tpdo_is_stamped_with_its_sync_whichever_drain_reads_it(
+        channel: str, node: can.BusABC) -> None:
+    """Issue 8 item 1: the drive samples at SYNC; its answer arrives before the motor's write
+    (read by the motor's drain) or after it (read by the next poll's). Either way the stamp is
+    the SYNC's, so the wheel rate differentiated from the stamps is the true one."""
+    clock = VirtualClock(10**9)
+    shared: dict[str, Any] = {}
+    enc = encoder(channel, clock, shared, sync=True, heartbeat_timeout_s=0)
+    mot = motor(channel, clock, shared, torque_constant_nm_per_a=0.05, heartbeat_timeout_s=0)
+    rate_rad_s = 40.0
+    counts_per_rad = 4000 / (2 * math.pi)
+    rng = random.Random(8)
+    wheel = DifferenceChannel()
+    rates, stamps, sync_times, drains = [], [], [], {"motor": 0, "poll": 0}
+    with enc, mot:
+        for k in range(300):
+            clock.advance(10_000_000 + rng.randint(-300_000, 300_000))  # the loop's wake jitter
+            sample = enc.poll()  # drain, then SYNC
+            wheel.update(sample)
+            if sample is not None:
+                stamps.append(sample.stamp_ns)
+                if k > 2:
+                    rates.append(wheel.rate)
+            sync = node.recv(1.0)
+            assert sync is not None and sync.arbitration_id == canopen.SYNC
+            sync_times.append(clock())
+            counts = round(rate_rad_s * clock() * 1e-9 * counts_per_rad)  # sampled at SYNC
+            clock.advance(rng.randint(50_000, 2_000_000))  # the controller's work
+            early = rng.random() < 0.5
+            if early:
+                position(node, counts)
+            fresh_before = enc.fresh
+            mot.write(0.0)  # sends the RPDO, then drains
+            if early:
+                drains["motor" if enc.fresh and not fresh_before else "poll"] += 1
+            else:
+                position(node, counts)
+                drains["poll"] += 1
+            rpdo(node)
+    assert drains["motor"] > 100 and drains["poll"] > 100  # both drains read answers
+    assert len(rates) > 290
+    # One count in 10 ms is 0.16 rad/s: every rate within two counts of the truth, no spike.
+    assert max(abs(r - rate_rad_s) for r in rates) < 0.4
+    assert stamps == sync_times[:len(stamps)]  # each answer stamped with its SYNC's time
+
+
+class SyncDrive:
+    """A drive's RPDO with transmission type 1 (CiA 301): a setpoint received is applied at the
+    next SYNC, never before."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+        self.pending: int | None = None
+        self.applied = 0
+
+    def serve(self) -> int:
+        """Handle what arrived; the applied setpoint [mA]."""
+        while (msg := self.bus.recv(0.0)) is not None:
+            if msg.arbitration_id == canopen.RPDO1 + NODE:
+                self.pending = canopen.decode_int(msg.data, "int16")
+            elif msg.arbitration_id == canopen.SYNC and self.pending is not None:
+                self.applied, self.pending = self.pending, None
+        return self.applied
+
+
+def sync_pair(channel: str, clock: VirtualClock, **options: Any) -> tuple[CanEncoder, CanMotor]:
+    shared: dict[str, Any] = {}
+    return (encoder(channel, clock, shared, sync=True, **options),
+            motor(channel, clock, shared, torque_constant_nm_per_a=0.05, **options))
+
+
+def test_zero_reaches_a_drive_that_applies_setpoints_at_sync(channel: str,
+                                                             node: can.BusABC) -> None:
+    """Issue 8 item 2: no cycle follows the exit path's zero, so zero() sends the SYNC."""
+    clock = VirtualClock(10**9)
+    drive = SyncDrive(node)
+    enc, mot = sync_pair(channel, clock, heartbeat_timeout_s=0)
+    with enc, mot:
+        for _ in range(3):
+            clock.advance(10_000_000)
+            enc.poll()
+            mot.write(0.2)
+        assert drive.serve() == 4000  # applied at the SYNC after the first write
+        mot.zero()
+        assert drive.serve() == 0
+        assert not mot.zero_failed
+
+
+def test_a_motor_built_alone_knows_its_link_produces_sync(channel: str,
+                                                          node: can.BusABC) -> None:
+    """``gpcd zero`` builds the motor only: the config's encoder says the drive needs SYNC."""
+    clock = VirtualClock(10**9)
+    drive = SyncDrive(node)
+    config = Config(drivers=DriversConfig(encoder=DriverSpec(
+        "can", can_options(channel, counts_per_rev=4000, sync=True), key="drivers.encoder")))
+    mot = make("motor", "can", can_options(channel, torque_constant_nm_per_a=0.05),
+               clock=clock, config=config)
+    assert isinstance(mot, CanMotor) and mot.link.produces_sync
+    drive.applied = -700  # left by a daemon that was killed
+    with mot:
+        mot.zero()
+    assert drive.serve() == 0
+    other = Config(drivers=DriversConfig(encoder=DriverSpec(
+        "can", {**can_options(channel + "-x", sync=True)}, key="drivers.encoder")))
+    alone = make("motor", "can", can_options(channel, torque_constant_nm_per_a=0.05),
+                 clock=clock, config=other)
+    assert isinstance(alone, CanMotor) and not alone.link.produces_sync  # another bus's SYNC
+
+
+def test_after_a_heartbeat_fault_the_zero_is_applied_and_not_a_failed_write(
+        channel: str, node: can.BusABC) -> None:
+    """The encoder keeps producing SYNC in a fault, so the fault cycle's zero is applied at the
+    next cycle; the motor's fault is the heartbeat, and its zero did not fail (item 3)."""
+    clock = VirtualClock(10**9)
+    drive = SyncDrive(node)
+    enc, mot = sync_pair(channel, clock, heartbeat_timeout_s=0.05)
+    with enc, mot:
+        for k in range(12):
+            clock.advance(10_000_000)
+            if k < 3:
+                heartbeat(node)
+            enc.poll()
+            faulted = enc.fault_reason is not None or mot.fault_reason is not None
+            mot.write(0.0 if faulted else 0.2)  # as the loop: zero from the fault's cycle on
+        assert enc.fault_reason is not None and "heartbeat" in enc.fault_reason
+        assert mot.fault_reason is not None and "heartbeat" in mot.fault_reason
+        assert drive.serve() == 0
+        mot.zero()  # the exit path
+        assert drive.serve() == 0
+        assert not mot.zero_failed  # a sticky heartbeat fault, not a zero that failed
+
+
+def test_zero_failed_only_when_the_zero_could_not_be_sent(channel: str, node: can.BusABC,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    clock = VirtualClock(10**9)
+    enc, mot = sync_pair(channel, clock, heartbeat_timeout_s=0)
+    with enc, mot:
+        mot.zero()
+        assert not mot.zero_failed
+        assert mot.link.bus is not None
+        real_send = mot.link.bus.send
+
+        def refuse(msg: can.Message, timeout: float | None = None) -> None:
+            raise can.CanOperationError("Transmit buffer full")
+
+        monkeypatch.setattr(mot.link.bus, "send", refuse)
+        mot.write(0.1)
+        assert not mot.zero_failed  # not a zero
+        mot.zero()
+        assert mot.zero_failed and mot.fault_reason is None  # two failures: not yet a fault
+        monkeypatch.setattr(mot.link.bus, "send", real_send)
+        mot.write(0.0)
+        monkeypatch.setattr(mot.link.bus, "send", lambda msg, timeout=None: (
+            real_send(msg, timeout) if msg.arbitration_id != canopen.SYNC else refuse(msg)))
+        mot.zero()
+        assert mot.zero_failed  # the RPDO went, its SYNC did not: not applied
 
 
 def rpdo(node: can.BusABC) -> can.Message:
