@@ -9,7 +9,9 @@ process) behind the same kernel interfaces a real rig has:
   wheel, read by ``kind: counter``;
 - a folder laid out like an IIO DAC whose ``out_voltage0_raw`` is read back as the torque
   command, written by ``kind: iio-dac``;
-- or, in process, a CANopen drive on a python-can bus (:class:`CanDrive`) for ``kind: can``.
+- or, instead of the counter and the DAC, a CANopen (CiA 301) drive on a python-can bus
+  (:class:`CanDrive`) for ``kind: can``: across processes on python-can's ``udp_multicast``
+  bus (``gpcd emulate --can``), in process on its ``virtual`` bus.
 
 The body starts held at the initial tilt, as by a hand, and is let go when the command first
 leaves zero (the controller engaged), or never with ``hold_deg``: a compliant hold (a hand
@@ -20,25 +22,29 @@ external torque pulses on the body. The wiring itself can be wrong (``motor_sign
 
 from __future__ import annotations
 
-import json
+import copy
 import math
 import os
 import random
 import shutil
 import time
 import tty
-from collections.abc import Callable
+from collections import deque
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
-from typing import TextIO
+from typing import Any, TextIO
 
 import can
+import yaml
 
 from drivers import canopen
 from drivers.base import Clock
 from drivers.frames import BinaryFormat, encode_binary
 from drivers.iio_dac import millivolts_for_raw
-from gpcd.config import Config
+from gpcd.config import DEFAULT_CONFIG, Config
+from gpcd.configreader import load_yaml
 from sim.plant import Plant
 
 FRAME = BinaryFormat(header=b"\x55\x53", frame_length=8, offset=2, type="int16le", scale=0.01,
@@ -57,6 +63,8 @@ DAC_OFFSET = -2048
 """A 12-bit DAC spanning ±10 V: mV = (raw − 2048) × 4.8828125."""
 STOP_DEG = 45.0
 """The mechanical stops of the body."""
+TORQUE_CONSTANT_NM_PER_A = 0.05
+"""The emulated CAN drive's motor: its int16 milliampere setpoint spans ±1.64 N m."""
 
 
 @dataclass(frozen=True)
@@ -128,6 +136,14 @@ class Body:
     def release(self) -> None:
         self.held = False
 
+    def on_stop(self) -> bool:
+        """The body rests on a stop: there, still, and pressed against it by its net torque."""
+        p = self.plant
+        if abs(p.theta1) < self.stop_rad or p.theta1_dot * p.theta1 < 0.0:
+            return False
+        acc1, _ = p.accelerations(p.t, p.theta1)
+        return acc1 * p.theta1 >= 0.0
+
     def advance(self, dt_s: float, torque_nm: float) -> None:
         """Hold ``torque_nm`` on the wheel for ``dt_s`` [s]."""
         p = self.plant
@@ -135,27 +151,85 @@ class Body:
         if self.held:
             p.t += dt_s  # the hand holds the body still; pushes keep their schedule
             return
+        if self.on_stop():
+            # The stop's reaction holds the body: θ̇1 = θ̈1 = 0, so eq (1)'s wheel row is
+            # θ̈2 = C2/i2 alone (the free plant's −θ̈1 would spin the wheel up with no torque).
+            acc2 = p.torque_nm / p.i2
+            p.theta2 += dt_s * (p.theta2_dot + 0.5 * dt_s * acc2)
+            p.theta2_dot += dt_s * acc2
+            p.theta1, p.theta1_dot = math.copysign(self.stop_rad, p.theta1), 0.0
+            p.t += dt_s
+            return
         p.advance(dt_s)
         if abs(p.theta1) > self.stop_rad:
+            # The impact is an impulse on the body alone: the wheel's absolute speed
+            # θ̇1 + θ̇2 carries through it, so its speed relative to the body takes up θ̇1.
             p.theta1 = math.copysign(self.stop_rad, p.theta1)
+            p.theta2_dot += p.theta1_dot
             p.theta1_dot = 0.0
 
 
-class SysfsRig:
-    """The pty, counter and DAC of one emulated rig, under ``folder``."""
+class InclinometerPty:
+    """The emulated inclinometer: a pty streaming :data:`FRAME` frames, optionally spoiled."""
 
-    def __init__(self, folder: Path, options: EmulatorOptions) -> None:
-        self.folder = folder
+    def __init__(self, options: EmulatorOptions) -> None:
         self.options = options
         self.rng = random.Random(options.seed)
-        self.counter_path = folder / "counter0" / "count0" / "count"
-        self.dac_path = folder / "iio:device0" / "out_voltage0_raw"
-        self.master = self.slave = self.count_fd = self.dac_fd = -1
+        self.master = self.slave = -1
         self.port = ""
         self.frames = 0
         self.dropped = 0
         self.corrupted = 0
         self.noise_bytes = 0
+
+    def open(self) -> None:
+        self.master, self.slave = os.openpty()
+        # Raw at once: bytes written before the driver opens the port must not be echoed
+        # or translated by the line discipline. The slave stays open so the pty lives on.
+        tty.setraw(self.slave)
+        os.set_blocking(self.master, False)
+        self.port = os.ttyname(self.slave)
+
+    def close(self) -> None:
+        for name in ("master", "slave"):
+            fd = getattr(self, name)
+            if fd >= 0:
+                os.close(fd)
+                setattr(self, name, -1)
+
+    def write_frame(self, theta1: float) -> None:
+        frame = encode_binary(FRAME, math.degrees(theta1))
+        opts = self.options
+        if opts.bad_checksums and self.rng.random() < opts.bad_checksums:
+            frame = frame[:-1] + bytes((frame[-1] ^ 0x5A,))
+            self.corrupted += 1
+        if opts.line_noise and self.rng.random() < opts.line_noise:
+            noise = bytes(self.rng.randrange(256) for _ in range(self.rng.randint(1, 12)))
+            self.noise_bytes += len(noise)
+            frame = noise + frame
+        try:
+            os.write(self.master, frame)
+            self.frames += 1
+        except BlockingIOError:
+            self.dropped += 1  # nobody is reading: the pty's buffer is full
+
+    def driver_options(self) -> dict[str, Any]:
+        """The ``kind: serial`` inclinometer that reads this pty."""
+        return {"kind": "serial", "port": self.port, "baudrate": 115200, "format": "binary",
+                "header": "55 53", "frame_length": FRAME.frame_length,
+                "field": {"offset": FRAME.offset, "type": FRAME.type, "scale": FRAME.scale},
+                "checksum": FRAME.checksum}
+
+
+class SysfsRig:
+    """The counter and DAC folders of one emulated rig, under ``folder``."""
+
+    def __init__(self, folder: Path, options: EmulatorOptions) -> None:
+        self.folder = folder
+        self.options = options
+        self.counter_path = folder / "counter0" / "count0" / "count"
+        self.dac_path = folder / "iio:device0" / "out_voltage0_raw"
+        self.count_fd = self.dac_fd = -1
         self.zero_raw = round(-DAC_OFFSET)
         self.last_raw = self.zero_raw
 
@@ -174,15 +248,9 @@ class SysfsRig:
             (dac_dir / name).write_text(text + "\n")
         self.count_fd = os.open(self.counter_path, os.O_WRONLY)
         self.dac_fd = os.open(self.dac_path, os.O_RDONLY)
-        self.master, self.slave = os.openpty()
-        # Raw at once: bytes written before the driver opens the port must not be echoed
-        # or translated by the line discipline. The slave stays open so the pty lives on.
-        tty.setraw(self.slave)
-        os.set_blocking(self.master, False)
-        self.port = os.ttyname(self.slave)
 
     def close(self) -> None:
-        for name in ("master", "slave", "count_fd", "dac_fd"):
+        for name in ("count_fd", "dac_fd"):
             fd = getattr(self, name)
             if fd >= 0:
                 os.close(fd)
@@ -208,61 +276,179 @@ class SysfsRig:
         count = (counts + COUNTER_ORIGIN) % (COUNTER_CEILING + 1)
         os.pwrite(self.count_fd, b"%-11d\n" % count, 0)
 
-    def write_frame(self, theta1: float) -> None:
-        frame = encode_binary(FRAME, math.degrees(theta1))
-        opts = self.options
-        if opts.bad_checksums and self.rng.random() < opts.bad_checksums:
-            frame = frame[:-1] + bytes((frame[-1] ^ 0x5A,))
-            self.corrupted += 1
-        if opts.line_noise and self.rng.random() < opts.line_noise:
-            noise = bytes(self.rng.randrange(256) for _ in range(self.rng.randint(1, 12)))
-            self.noise_bytes += len(noise)
-            frame = noise + frame
-        try:
-            os.write(self.master, frame)
-            self.frames += 1
-        except BlockingIOError:
-            self.dropped += 1  # nobody is reading: the pty's buffer is full
+    def driver_options(self) -> dict[str, dict[str, Any]]:
+        """The ``kind: counter`` encoder and ``kind: iio-dac`` motor on these folders."""
+        return {"encoder": {"kind": "counter", "path": str(self.counter_path),
+                            "counts_per_rev": COUNTS_PER_REV, "sign": 1},
+                "motor": {"kind": "iio-dac", "path": str(self.dac_path),
+                          "raw_range": list(DAC_RANGE)}}
+
+
+BOOT_UP, STOPPED, PRE_OPERATIONAL = 0x00, 0x04, 0x7F
+"""NMT states (CiA 301) besides :data:`drivers.canopen.OPERATIONAL`."""
+NMT_STOP, NMT_PRE_OPERATIONAL, NMT_RESET_NODE, NMT_RESET_COMMUNICATION = 0x02, 0x80, 0x81, 0x82
+MAX_SAMPLE_DELAY_S = 0.005
+"""The longest scheduling delay of a SYNC that the emulated drive takes back."""
+SYNCHRONOUS, EVENT_DRIVEN = 1, 255
+"""PDO transmission types: 1 acts at every SYNC (a TPDO samples and sends, an RPDO applies
+what it received since the last), 255 acts on the event (a TPDO on its event timer, an RPDO at
+once)."""
 
 
 class CanDrive:
-    """A CANopen drive on a python-can bus: current setpoints in (RPDO1, int16 mA), the wheel
-    position out (TPDO1, int32 counts) and a heartbeat every ``heartbeat_s``."""
+    """A CANopen servo drive (CiA 301) in current mode, to the protocol rather than to gpcd.
 
-    def __init__(self, bus: can.BusABC, node_id: int, torque_constant_nm_per_a: float,
-                 options: EmulatorOptions, heartbeat_s: float = 0.1) -> None:
+    It boots into pre-operational, announcing itself with the boot-up message (0x700 + node,
+    data 00), and produces its heartbeat (0x700 + node, the NMT state) every ``heartbeat_s``.
+    NMT (COB-ID 0) start, stop, enter pre-operational, reset node / communication, addressed
+    to its node id or to all (0), move it between states; PDOs flow in operational only.
+    RPDO1 (0x200 + node): the current setpoint, int16 mA at byte 0, applied at once
+    (``rpdo_type`` 255) or at the next SYNC (1). TPDO1 (0x180 + node): the position, int32
+    counts at byte 0, sampled and sent at each SYNC (``tpdo_type`` 1) or every
+    ``event_timer_s`` (255). Leaving operational drops the current to 0, as a CiA 402 drive's
+    "disable operation" does. Messages of other nodes and its own echo are ignored.
+
+    A drive samples at SYNC in hardware; this process reads the SYNC a scheduling delay later.
+    With ``sample_at_arrival`` (real time, ``gpcd emulate``) the position is taken back to the
+    SYNC's receive stamp (python-can's, wall-clock) along the wheel's speed, up to
+    :data:`MAX_SAMPLE_DELAY_S`.
+    """
+
+    def __init__(self, bus: can.BusABC, node_id: int, options: EmulatorOptions, *,
+                 torque_constant_nm_per_a: float = TORQUE_CONSTANT_NM_PER_A,
+                 tpdo_type: int = SYNCHRONOUS, rpdo_type: int = SYNCHRONOUS,
+                 heartbeat_s: float = 0.1, event_timer_s: float = 0.001,
+                 sample_at_arrival: bool = False,
+                 bus_options: Mapping[str, Any] | None = None) -> None:
         self.bus = bus
         self.node_id = node_id
         self.nm_per_ma = torque_constant_nm_per_a * 1e-3
+        self.torque_constant_nm_per_a = torque_constant_nm_per_a
         self.options = options
+        self.tpdo_type = tpdo_type
+        self.rpdo_type = rpdo_type
         self.heartbeat_ns = round(heartbeat_s * 1e9)
-        self.next_heartbeat_ns = 0
+        self.event_timer_ns = round(event_timer_s * 1e9)
+        self.sample_at_arrival = sample_at_arrival
+        self.bus_options = dict(bus_options or {})
+        """``interface``, ``channel`` (and ``port``) of the bus, for the emitted config."""
+        self.state = BOOT_UP
+        self.next_heartbeat_ns = self.next_tpdo_ns = 0
         self.setpoint_ma = 0
+        """The setpoint the drive applies [mA]."""
+        self.received_ma: int | None = None
+        """A synchronous RPDO's setpoint waiting for the next SYNC."""
         self.beating = True
+        self.inbox: deque[can.Message] = deque()
+        self.syncs = self.tpdos = 0
 
-    def torque_nm(self, now_ns: int) -> float:
-        while (msg := self.bus.recv(0.0)) is not None:
-            if msg.arbitration_id == canopen.RPDO1 + self.node_id:
-                value = canopen.decode_int(msg.data, "int16")
-                if value is not None:
-                    self.setpoint_ma = value
+    def _send(self, cob_id: int, data: bytes) -> None:
+        self.bus.send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False))
+
+    def boot(self, now_ns: int) -> None:
+        """Power on: the boot-up message, then pre-operational."""
+        self.setpoint_ma = 0
+        self.received_ma = None
+        self._send(canopen.HEARTBEAT + self.node_id, canopen.encode_heartbeat(BOOT_UP))
+        self.state = PRE_OPERATIONAL
+        self.next_heartbeat_ns = now_ns + self.heartbeat_ns
+
+    def torque_nm(self) -> float:
+        """The torque the drive applies to the wheel [N m]."""
         return self.setpoint_ma * self.nm_per_ma * self.options.motor_sign
 
-    def publish(self, theta2: float, now_ns: int) -> None:
-        counts = round(self.options.encoder_sign * theta2 * COUNTS_PER_REV / (2.0 * math.pi))
-        counts = (counts + 2**31) % 2**32 - 2**31
-        self.bus.send(can.Message(arbitration_id=canopen.TPDO1 + self.node_id,
-                                  data=canopen.encode_int(counts, "int32"), is_extended_id=False))
+    def wait(self, timeout_s: float) -> bool:
+        """Wait up to ``timeout_s`` [s] for a message (kept for :meth:`serve`); whether one came."""
+        msg = self.bus.recv(timeout_s)
+        if msg is None:
+            return False
+        self.inbox.append(msg)
+        return True
+
+    def serve(self, now_ns: int, theta2: float, theta2_dot: float = 0.0) -> None:
+        """Handle what arrived, the wheel at ``theta2`` [rad] and ``theta2_dot`` [rad/s] now;
+        then the timers."""
+        if self.state == BOOT_UP:
+            self.boot(now_ns)
+        inbox = self.inbox
+        while (msg := inbox.popleft() if inbox else self.bus.recv(0.0)) is not None:
+            if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
+                continue
+            cob_id = msg.arbitration_id
+            if cob_id == canopen.NMT:
+                self._nmt(msg.data, now_ns)
+            elif self.state != canopen.OPERATIONAL:
+                continue
+            elif cob_id == canopen.SYNC:
+                self.syncs += 1
+                if self.received_ma is not None:
+                    self.setpoint_ma, self.received_ma = self.received_ma, None
+                if self.tpdo_type == SYNCHRONOUS:
+                    late_s = 0.0
+                    if self.sample_at_arrival and msg.timestamp:
+                        late_s = min(max(time.time() - msg.timestamp, 0.0), MAX_SAMPLE_DELAY_S)
+                    self._send_position(theta2 - theta2_dot * late_s)
+            elif cob_id == canopen.RPDO1 + self.node_id:
+                value = canopen.decode_int(msg.data, "int16")
+                if value is None:
+                    continue
+                if self.rpdo_type == SYNCHRONOUS:
+                    self.received_ma = value
+                else:
+                    self.setpoint_ma = value
+        if (self.state == canopen.OPERATIONAL and self.tpdo_type == EVENT_DRIVEN
+                and now_ns >= self.next_tpdo_ns):
+            self.next_tpdo_ns = max(self.next_tpdo_ns + self.event_timer_ns, now_ns)
+            self._send_position(theta2)
         if self.beating and now_ns >= self.next_heartbeat_ns:
             self.next_heartbeat_ns = now_ns + self.heartbeat_ns
-            self.bus.send(can.Message(arbitration_id=canopen.HEARTBEAT + self.node_id,
-                                      data=canopen.encode_heartbeat(canopen.OPERATIONAL),
-                                      is_extended_id=False))
+            self._send(canopen.HEARTBEAT + self.node_id, canopen.encode_heartbeat(self.state))
+
+    def _nmt(self, data: bytes | bytearray, now_ns: int) -> None:
+        if len(data) != 2 or data[1] not in (0, self.node_id):
+            return
+        command = data[0]
+        if command == canopen.NMT_START:
+            self.state = canopen.OPERATIONAL
+        elif command in (NMT_STOP, NMT_PRE_OPERATIONAL):
+            self.state = STOPPED if command == NMT_STOP else PRE_OPERATIONAL
+            self.setpoint_ma = 0
+            self.received_ma = None
+        elif command in (NMT_RESET_NODE, NMT_RESET_COMMUNICATION):
+            self.boot(now_ns)
+
+    def _send_position(self, theta2: float) -> None:
+        counts = round(self.options.encoder_sign * theta2 * COUNTS_PER_REV / (2.0 * math.pi))
+        counts = (counts + 2**31) % 2**32 - 2**31
+        self._send(canopen.TPDO1 + self.node_id, canopen.encode_int(counts, "int32"))
+        self.tpdos += 1
+
+    def driver_options(self) -> dict[str, dict[str, Any]]:
+        """The ``kind: can`` encoder and motor that talk to this drive."""
+        sync = SYNCHRONOUS in (self.tpdo_type, self.rpdo_type)  # someone must produce SYNC
+        link = {"kind": "can", **self.bus_options, "node_id": self.node_id}
+        return {"encoder": {**link, "counts_per_rev": COUNTS_PER_REV, "sign": 1, "sync": sync,
+                            "nmt_start": True},
+                "motor": {**link, "mode": "current",
+                          "torque_constant_nm_per_a": self.torque_constant_nm_per_a}}
+
+
+def source_mapping(path: str | Path | None) -> dict[str, Any]:
+    """The YAML mapping of the config at ``path`` (the packaged default when None), as written:
+    :meth:`Emulator.rig_config` keeps every section but ``drivers``. Load it with
+    :func:`gpcd.config.load` first, which names what is wrong with it."""
+    if path is None:
+        text = resources.files("gpcd.configs").joinpath(DEFAULT_CONFIG).read_text("utf-8")
+    else:
+        text = Path(path).read_text("utf-8")
+    data = load_yaml(text)
+    return data if isinstance(data, dict) else {}
 
 
 @dataclass
 class Emulator:
-    """The plant and a :class:`SysfsRig` (or a :class:`CanDrive`), advanced by :meth:`tick`."""
+    """The plant, its inclinometer pty and a :class:`SysfsRig` (or a :class:`CanDrive`),
+    advanced by :meth:`tick`."""
 
     config: Config
     folder: Path
@@ -273,6 +459,7 @@ class Emulator:
 
     def __post_init__(self) -> None:
         self.body = Body(self.config, self.options)
+        self.pty = InclinometerPty(self.options)
         self.rig = SysfsRig(self.folder, self.options) if self.can_drive is None else None
         self.torque_per_volt = self.config.motor.torque_per_volt
         self.start_ns = self.last_ns = self.next_frame_ns = self.next_truth_ns = 0
@@ -283,11 +470,15 @@ class Emulator:
         if self.rig is not None:
             self.created_folder = not self.folder.exists()
             self.rig.open()
+        self.pty.open()
         self.start_ns = self.last_ns = self.next_frame_ns = self.next_truth_ns = self.clock()
+        if self.can_drive is not None:
+            self.can_drive.boot(self.start_ns)
         if self.truth is not None:
             self.truth.write("t,theta1,theta1_dot,theta2,theta2_dot,torque_nm,held\n")
 
     def close(self) -> None:
+        self.pty.close()
         if self.rig is not None:
             self.rig.close()
             if self.created_folder:
@@ -296,31 +487,28 @@ class Emulator:
             self.truth.flush()
 
     def tick(self) -> None:
-        """Read the command, advance the plant to now under it, publish the sensors."""
+        """Advance the plant to now under the torque applied so far, then read the command and
+        publish the sensors."""
         now = self.clock()
-        body = self.body
-        if self.rig is not None:
-            torque = self.rig.torque_nm(self.torque_per_volt)
-            if body.held and self.rig.last_raw != self.rig.zero_raw:
-                body.release()
-        else:
-            assert self.can_drive is not None
-            torque = self.can_drive.torque_nm(now)
-            if body.held and self.can_drive.setpoint_ma != 0:
-                body.release()
+        body, rig, drive = self.body, self.rig, self.can_drive
+        torque = rig.torque_nm(self.torque_per_volt) if rig is not None else \
+            drive.torque_nm() if drive is not None else 0.0
         body.advance((now - self.last_ns) * 1e-9, torque)
         self.last_ns = now
         plant = body.plant
-        if self.rig is not None:
-            self.rig.write_count(plant.theta2)
-            if now >= self.next_frame_ns:
-                self.next_frame_ns += self.frame_ns
-                if self.next_frame_ns < now:
-                    self.next_frame_ns = now + self.frame_ns
-                self.rig.write_frame(plant.theta1)
-        else:
-            assert self.can_drive is not None
-            self.can_drive.publish(plant.theta2, now)
+        if rig is not None:
+            if body.held and rig.last_raw != rig.zero_raw:
+                body.release()
+            rig.write_count(plant.theta2)
+        elif drive is not None:
+            drive.serve(now, plant.theta2, plant.theta2_dot)  # a SYNC's answer: the wheel now
+            if body.held and drive.setpoint_ma != 0:
+                body.release()
+        if now >= self.next_frame_ns:
+            self.next_frame_ns += self.frame_ns
+            if self.next_frame_ns < now:
+                self.next_frame_ns = now + self.frame_ns
+            self.pty.write_frame(plant.theta1)
         if self.truth is not None and now >= self.next_truth_ns:
             self.next_truth_ns = now + 10_000_000
             self.truth.write(f"{(now - self.start_ns) * 1e-9:.6f},{plant.theta1:.6g},"
@@ -329,69 +517,44 @@ class Emulator:
 
     def run(self, stop: Callable[[], bool], tick_s: float = 0.001,
             sleep: Callable[[float], None] | None = None) -> None:
-        """Tick every ``tick_s`` [s] on absolute deadlines until ``stop()``."""
+        """Tick every ``tick_s`` [s] on absolute deadlines until ``stop()``; with a CAN drive,
+        also at once whenever a message arrives (a SYNC is answered when it comes)."""
         sleep = sleep or time.sleep
         tick_ns = round(tick_s * 1e9)
         deadline = self.clock()
+        drive = self.can_drive
         while not stop():
             self.tick()
             deadline += tick_ns
             wait = deadline - self.clock()
-            if wait > 0:
+            if wait <= 0:
+                deadline = self.clock()  # late: skip the missed ticks
+            elif drive is None:
                 sleep(wait * 1e-9)
             else:
-                deadline = self.clock()
+                while wait > 0:
+                    if drive.wait(wait * 1e-9):
+                        self.tick()
+                    wait = deadline - self.clock()
 
-    def rig_config(self, arming: str = "auto") -> str:
-        """A config YAML for ``gpcd start`` pointing the real drivers at this rig."""
-        assert self.rig is not None
-        c = self.config
-        p, ctl, m, s = c.plant, c.controller, c.motor, c.safety
-        return f"""\
-# Written by `gpcd emulate`: the real drivers on an emulated rig (sim/emulator.py).
-plant:              # the emulated plant's parameters, which the controller is designed on
-  m1: {p.m1!r}
-  m2: {p.m2!r}
-  l1: {p.l1!r}
-  l2: {p.l2!r}
-  i1: {p.i1!r}
-  i2: {p.i2!r}
-  g: {p.g!r}
-controller:
-  period_s: {ctl.period_s!r}
-  horizon: {ctl.horizon}
-  lambda: {ctl.lambda_!r}
-  terminal_weight: {list(ctl.terminal_weight)!r}
-motor:
-  torque_per_volt: {m.torque_per_volt!r}
-  voltage_limit: {m.voltage_limit!r}
-  sign: {m.sign}
-safety:
-  # auto only because nobody stands beside an emulated pendulum; a real rig keeps the
-  # default, manual: `gpcd arm` once a person holds it upright.
-  arming: {arming}
-  engage_tilt_deg: {s.engage_tilt_deg!r}
-  max_tilt_deg: {s.max_tilt_deg!r}
-  max_wheel_speed_rad_s: {s.max_wheel_speed_rad_s!r}
-  sensor_timeout_s: {s.sensor_timeout_s!r}
-  max_overruns: {s.max_overruns}
-drivers:
-  inclinometer:
-    kind: serial
-    port: {json.dumps(self.rig.port)}
-    baudrate: 115200
-    format: binary
-    header: "55 53"
-    frame_length: {FRAME.frame_length}
-    field: {{offset: {FRAME.offset}, type: {FRAME.type}, scale: {FRAME.scale!r}}}
-    checksum: {FRAME.checksum}
-  encoder:
-    kind: counter
-    path: {json.dumps(str(self.rig.counter_path))}
-    counts_per_rev: {COUNTS_PER_REV}
-    sign: 1
-  motor:
-    kind: iio-dac
-    path: {json.dumps(str(self.rig.dac_path))}
-    raw_range: [{DAC_RANGE[0]}, {DAC_RANGE[1]}]
-"""
+    def driver_options(self) -> dict[str, Any]:
+        """The ``drivers`` section for the real drivers on this rig."""
+        pty = self.pty.driver_options()
+        rest = self.rig.driver_options() if self.rig is not None else \
+            self.can_drive.driver_options() if self.can_drive is not None else {}
+        return {"inclinometer": pty, **rest}
+
+    def rig_config(self, source: Mapping[str, Any] | None = None, arming: str = "auto") -> str:
+        """A config YAML for ``gpcd start``: ``source`` (the mapping the emulator's config was
+        read from; the defaults when None) with its ``drivers`` pointed at this rig and
+        ``safety.arming`` set, every other key as it was."""
+        data: dict[str, Any] = copy.deepcopy(dict(source or {}))
+        safety = data.get("safety")
+        data["safety"] = {**(safety if isinstance(safety, dict) else {}), "arming": arming}
+        data["drivers"] = self.driver_options()
+        return ("# Written by `gpcd emulate`: the real drivers on an emulated rig "
+                "(sim/emulator.py).\n"
+                "# safety.arming is auto only because nobody stands beside an emulated "
+                "pendulum;\n# a real rig keeps the default, manual: `gpcd arm` once a person "
+                "holds it upright.\n"
+                + yaml.safe_dump(data, sort_keys=False, default_flow_style=None))

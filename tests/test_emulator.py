@@ -7,7 +7,10 @@ virtual bus, the CAN encoder and motor against an emulated CANopen drive.
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import math
+import random
 import signal
 import subprocess
 import time
@@ -25,7 +28,7 @@ from drivers import canopen
 from drivers.base import DriverContext, Inclinometer, Sample
 from drivers.registry import Drivers, build
 from gpcd.clock import VirtualClock
-from gpcd.config import Config, parse
+from gpcd.config import Config, load, parse
 from gpcd.cycle import Cycle, make_step
 from gpcd.design import gain_for
 from gpcd.safety import FAULT, RUNNING, Supervisor
@@ -33,11 +36,17 @@ from gpcd.telemetry import TelemetryRing
 from sim.emulator import (
     COUNTER_CEILING,
     COUNTS_PER_REV,
+    EVENT_DRIVEN,
+    STOP_DEG,
+    Body,
     CanDrive,
     Emulator,
     EmulatorOptions,
     Push,
+    source_mapping,
 )
+
+ROOT = Path(__file__).resolve().parent.parent
 
 PERIOD_NS = 10_000_000
 TICK_NS = 1_000_000
@@ -93,10 +102,74 @@ def test_emitted_config_names_the_real_drivers(tmp_path: Path) -> None:
             ["serial", "counter", "iio-dac"]
         assert config.safety.arming == "auto"
         assert "arming: auto" in loop.emulator.rig_config()
-        assert loop.emulator.rig is not None
-        assert config.drivers.inclinometer.options["port"] == loop.emulator.rig.port
+        assert config.drivers.inclinometer.options["port"] == loop.emulator.pty.port
     finally:
         close(loop)
+
+
+SOURCE = """
+controller: {kind: lqr, lambda: 40, terminal_weight: [1, 1, 1], period_s: 0.005}
+estimator: {kind: filtered, cutoff_hz: 12.5}
+motor: {torque_per_volt: 0.0828, voltage_limit: 10.0}
+safety: {max_tilt_deg: 30, sensor_timeout_s: 0.1}
+sim: {initial_tilt_deg: 2, sensors: realistic}
+drivers: {inclinometer: {kind: sim}, encoder: {kind: sim}, motor: {kind: sim}}
+"""
+
+
+@pytest.mark.parametrize("name", ["lqr.yaml", "source.yaml"])
+def test_emitted_config_is_the_source_with_only_its_drivers_replaced(tmp_path: Path,
+                                                                    name: str) -> None:
+    """Issue 8 item 17: controller.kind, the estimator and every other key survive."""
+    path = ROOT / "config" / name
+    if name == "source.yaml":
+        path = tmp_path / name
+        path.write_text(SOURCE)
+    config, source = load(path), source_mapping(path)
+    emulator = Emulator(config, tmp_path / "rig", EmulatorOptions())
+    emulator.open()
+    try:
+        text = emulator.rig_config(source)
+    finally:
+        emulator.close()
+    emitted = parse(text, "<emitted>")
+    for section in ("plant", "controller", "estimator", "motor", "sim", "runtime"):
+        assert getattr(emitted, section) == getattr(config, section), section
+    assert emitted.safety == dataclasses.replace(config.safety, arming="auto")
+    assert [emitted.drivers.spec(r).kind for r in ("inclinometer", "encoder", "motor")] == \
+        ["serial", "counter", "iio-dac"]
+    data = yaml.safe_load(text)
+    assert {k: v for k, v in data.items() if k not in ("drivers", "safety")} == \
+        {k: v for k, v in source.items() if k not in ("drivers", "safety")}
+    if name == "lqr.yaml":
+        assert emitted.controller.kind == "lqr"
+    else:
+        assert emitted.estimator.kind == "filtered" and emitted.estimator.cutoff_hz == 12.5
+        assert emitted.controller.period_s == 0.005 and emitted.safety.max_tilt_deg == 30
+
+
+def test_the_body_resting_on_its_stop_spins_the_wheel_only_by_its_torque() -> None:
+    """Issue 8 item 17: on the stop θ̇1 = θ̈1 = 0, so θ̈2 = C2/i2 (no ramp at zero torque)."""
+    config = Config()
+    body = Body(config, EmulatorOptions(initial_tilt_deg=20.0))
+    body.release()
+    p = body.plant
+    for _ in range(1000):  # it falls onto its stop
+        body.advance(0.001, 0.0)
+    assert p.theta1 == pytest.approx(math.radians(STOP_DEG)) and p.theta1_dot == 0.0
+    w2, th2 = p.theta2_dot, p.theta2
+    for _ in range(1000):
+        body.advance(0.001, 0.0)
+    assert p.theta2_dot == pytest.approx(w2, abs=1e-9)  # was a ramp of ~47 rad/s^2
+    assert p.theta2 == pytest.approx(th2 + w2 * 1.0, abs=1e-6)
+    c2 = -0.01  # presses it harder onto the stop
+    for _ in range(500):
+        body.advance(0.001, c2)
+    assert p.theta1 == math.radians(STOP_DEG)
+    assert p.theta2_dot == pytest.approx(w2 + c2 / config.plant.i2 * 0.5, rel=1e-9)
+    for _ in range(50):
+        body.advance(0.001, 2.5)  # more than gravity's 2.39 N m: it lifts off the stop
+    assert p.theta1 < math.radians(STOP_DEG) and p.theta1_dot < 0.0
 
 
 def test_holds_through_a_push_with_line_noise_and_a_wrapping_counter(tmp_path: Path) -> None:
@@ -106,15 +179,14 @@ def test_holds_through_a_push_with_line_noise_and_a_wrapping_counter(tmp_path: P
     try:
         run = Run()
         loop.run(5.0, run)
-        rig = loop.emulator.rig
-        assert rig is not None
+        pty = loop.emulator.pty
         assert loop.supervisor.state == RUNNING, loop.supervisor.fault_reason
         assert not loop.emulator.body.held
         assert max(abs(t) for t in run.tilt_deg[160:]) > 1.0  # the push did move it
         assert max(abs(t) for t in run.tilt_deg[-100:]) < 0.5  # and it came back
         # Every rejected byte is one the emulator spoiled: the noise and the corrupted frames.
-        spoiled = rig.noise_bytes + rig.corrupted * 8
-        assert rig.corrupted > 5 and rig.noise_bytes > 50
+        spoiled = pty.noise_bytes + pty.corrupted * 8
+        assert pty.corrupted > 5 and pty.noise_bytes > 50
         assert abs(loop.drivers.inclinometer.bad_bytes - spoiled) <= 20
         # The 16-bit count wrapped, and the driver's wheel angle followed the true one.
         assert max(run.raw_counts) > COUNTER_CEILING - 100 and min(run.raw_counts) < 1000
@@ -172,7 +244,8 @@ def can_loop(tmp_path: Path) -> Iterator[tuple[Loop, CanDrive, can.BusABC]]:
 drivers:
   inclinometer: {{kind: sim}}
   encoder: {{kind: can, interface: virtual, channel: {channel}, node_id: 2,
-             counts_per_rev: {COUNTS_PER_REV}, heartbeat_timeout_s: 0.3}}
+             counts_per_rev: {COUNTS_PER_REV}, heartbeat_timeout_s: 0.3, sync: true,
+             nmt_start: true}}
   motor: {{kind: can, interface: virtual, channel: {channel}, node_id: 2,
            torque_constant_nm_per_a: 0.05}}
   allow_mixed: true
@@ -181,7 +254,7 @@ drivers:
     clock = VirtualClock(10**9)
     drive_bus = can.Bus(interface="virtual", channel=channel)
     options = EmulatorOptions(initial_tilt_deg=3.0, pushes=(Push(1.0, 0.4, 0.1),))
-    drive = CanDrive(drive_bus, 2, 0.05, options)
+    drive = CanDrive(drive_bus, 2, options, torque_constant_nm_per_a=0.05)
     emulator = Emulator(config, tmp_path, options, clock=clock, can_drive=drive)
     ctx = DriverContext(config, clock)
     drivers = Drivers(TruthInclinometer(emulator, clock),
@@ -193,15 +266,18 @@ drivers:
     yield Loop(config, emulator, drivers, clock), drive, drive_bus
     for d in drivers.all():
         d.close()
+    emulator.close()
     drive_bus.shutdown()
 
 
 def test_can_drive_holds_through_a_push_then_heartbeat_loss_zeroes_it(
         can_loop: tuple[Loop, CanDrive, can.BusABC]) -> None:
+    """The drive samples its TPDO and applies its RPDO at SYNC (transmission type 1)."""
     loop, drive, _ = can_loop
     run = Run()
     loop.run(3.0, run)
     assert loop.supervisor.state == RUNNING, loop.supervisor.fault_reason
+    assert drive.state == canopen.OPERATIONAL and drive.syncs > 290  # started by nmt_start
     assert max(abs(t) for t in run.tilt_deg[100:]) > 1.0
     assert max(abs(t) for t in run.tilt_deg[-50:]) < 0.5
     assert drive.setpoint_ma != 0
@@ -209,7 +285,7 @@ def test_can_drive_holds_through_a_push_then_heartbeat_loss_zeroes_it(
     loop.run(0.5)
     assert loop.supervisor.state == FAULT
     assert "heartbeat" in (loop.supervisor.fault_reason or "")
-    assert drive.torque_nm(loop.clock()) == 0.0  # the loop wrote zero once it faulted
+    assert drive.torque_nm() == 0.0  # the fault cycle's zero, applied at the next SYNC
 
 
 def test_can_bus_off_is_a_fault(can_loop: tuple[Loop, CanDrive, can.BusABC]) -> None:
@@ -307,6 +383,132 @@ def test_daemon_holds_the_emulated_pendulum_across_processes(tmp_path: Path) -> 
         assert last["state"] == "stopping" and float(last["u"]) == 0.0
         assert int(float(last["bad_bytes"])) > 0  # the line noise was seen and skipped
         assert not any(dict(zip(columns, r.split(",")))["state"] == "fault" for r in records)
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.terminate()
+                proc.wait(timeout=10)
+
+
+def test_the_emulated_can_drive_speaks_cia301() -> None:
+    """NMT states, boot-up and heartbeat, SYNC-triggered TPDO and RPDO (type 1), event-driven
+    ones (type 255), as a CANopen master other than gpcd would see them."""
+    channel = f"gpcd-emu-{uuid.uuid4().hex}"
+    host = can.Bus(interface="virtual", channel=channel)
+    drive_bus = can.Bus(interface="virtual", channel=channel)
+
+    def send(cob_id: int, data: bytes) -> None:
+        host.send(can.Message(arbitration_id=cob_id, data=data, is_extended_id=False))
+
+    def received() -> list[tuple[int, bytes]]:
+        return [(m.arbitration_id, bytes(m.data)) for m in iter(lambda: host.recv(0.0), None)]
+
+    try:
+        drive = CanDrive(drive_bus, 5, EmulatorOptions(), heartbeat_s=0.1)
+        drive.boot(0)
+        drive.serve(0, 0.0)
+        assert received() == [(0x705, b"\x00")]  # boot-up; pre-operational from now
+        send(canopen.RPDO1 + 5, canopen.encode_int(900, "int16"))
+        send(canopen.SYNC, b"")
+        drive.serve(100_000_000, 0.0)
+        assert received() == [(0x705, b"\x7f")] and drive.setpoint_ma == 0  # no PDO yet
+        send(canopen.NMT, canopen.encode_nmt(canopen.NMT_START, 5))
+        send(canopen.RPDO1 + 5, canopen.encode_int(1000, "int16"))
+        drive.serve(110_000_000, 0.0)
+        assert drive.state == canopen.OPERATIONAL and drive.setpoint_ma == 0  # until SYNC
+        send(canopen.SYNC, b"")
+        drive.serve(120_000_000, 2 * math.pi)  # the wheel at one turn when SYNC comes
+        assert drive.setpoint_ma == 1000
+        assert received() == [(0x185, canopen.encode_int(COUNTS_PER_REV, "int32"))]
+        send(canopen.NMT, canopen.encode_nmt(0x02, 6))  # another node's stop
+        drive.serve(130_000_000, 0.0)
+        assert drive.state == canopen.OPERATIONAL
+        send(canopen.NMT, canopen.encode_nmt(0x02, 0))  # stop all: no current, no PDO
+        send(canopen.SYNC, b"")
+        drive.serve(250_000_000, 0.0)
+        assert drive.setpoint_ma == 0 and received() == [(0x705, b"\x04")]
+        events = CanDrive(drive_bus, 5, EmulatorOptions(), tpdo_type=EVENT_DRIVEN,
+                          rpdo_type=EVENT_DRIVEN, event_timer_s=0.001)
+        events.state = canopen.OPERATIONAL
+        send(canopen.RPDO1 + 5, canopen.encode_int(-40, "int16"))
+        for t in range(0, 5_000_000, 500_000):
+            events.serve(t, 0.0)
+        assert events.setpoint_ma == -40 and events.tpdos == 5  # at once; every 1 ms
+    finally:
+        host.shutdown()
+        drive_bus.shutdown()
+
+
+def test_emulate_refuses_a_missing_folder_and_prints_json(tmp_path: Path) -> None:
+    """Issue 8 items 12 and 14 for emulate: --json, and exit 2 naming a missing folder."""
+    missing = tmp_path / "nowhere" / "rig.yaml"
+    bad = subprocess.run([*GPCD, "emulate", "--write-config", str(missing), "--duration", "1"],
+                         capture_output=True, text=True, timeout=30)
+    assert bad.returncode == 2 and str(missing.parent) in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1 and "Traceback" not in bad.stderr
+    out = subprocess.run([*GPCD, "emulate", "--config", str(ROOT / "config" / "lqr.yaml"),
+                          "--json", "--duration", "0.2"],
+                         capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
+    summary = json.loads(out.stdout)
+    assert summary["can"] is None and summary["inclinometer_port"].startswith("/dev/")
+    emitted = parse(summary["config"], "<emitted>")
+    assert emitted.controller.kind == "lqr"  # item 17, through the command line
+
+
+def test_daemon_holds_the_emulated_can_drive_across_processes(tmp_path: Path) -> None:
+    """Issue 8 item 4: gpcd start on a serial inclinometer and a CAN encoder and motor, against
+    gpcd emulate --can (a CANopen drive on python-can's udp_multicast bus, SYNC-triggered TPDO
+    and RPDO) in another process: it holds through a push, and SIGTERM leaves the drive at 0."""
+    port = random.Random().randrange(20_000, 60_000)  # apart from concurrent runs
+    rig, truth = tmp_path / "rig.yaml", tmp_path / "truth.csv"
+    emulator = subprocess.Popen(
+        [*GPCD, "emulate", "--can", "--can-port", str(port), "--node-id", "3",
+         "--write-config", str(rig), "--truth", str(truth), "--initial-tilt-deg", "3",
+         "--push", f"{PUSH_AT_S}:0.4:0.1"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    procs = [emulator]
+    try:
+        wait_for(rig.exists, "gpcd emulate --can writes its config", procs)
+        data = yaml.safe_load(rig.read_text())
+        encoder = data["drivers"]["encoder"]
+        assert (encoder["kind"], encoder["interface"], encoder["port"], encoder["sync"]) == \
+            ("can", "udp_multicast", port, True)
+        telemetry = tmp_path / "telemetry.csv"
+        data["runtime"] = {"runtime_dir": str(tmp_path / "run"),
+                           "state_dir": str(tmp_path / "state"),
+                           "telemetry": {"path": str(telemetry)}}
+        data["safety"]["sensor_timeout_s"] = 0.2  # two noisy cores, as in the serial test
+        config = tmp_path / "daemon.yaml"
+        config.write_text(yaml.safe_dump(data))
+        daemon = subprocess.Popen([*GPCD, "start", "--config", str(config)],
+                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        procs.append(daemon)
+        wait_for(lambda: any(r[0] > PUSH_AT_S + 2.5 for r in truth_rows(truth)),
+                 "the emulator runs past the push", procs, timeout=60)
+        rows = truth_rows(truth)
+        daemon.send_signal(signal.SIGTERM)
+        daemon.wait(timeout=10)
+        _, err = daemon.communicate()
+        assert daemon.returncode == 0, err
+        time.sleep(0.2)
+        assert truth_rows(truth)[-1][5] == 0.0  # the zero and its SYNC reached the drive
+        released = next(r[0] for r in rows if r[6] == 0)
+        assert released < PUSH_AT_S, "the daemon never engaged before the push"
+        after_push = [abs(math.degrees(r[1])) for r in rows if PUSH_AT_S <= r[0] < PUSH_AT_S + 1]
+        end = rows[-1][0]
+        last_second = [abs(math.degrees(r[1])) for r in rows if r[0] > end - 1.0]
+        assert max(after_push) > 1.0
+        assert max(last_second) < 0.5
+        header, *records = telemetry.read_text().splitlines()
+        columns = header.split(",")
+        parsed = [dict(zip(columns, r.split(","))) for r in records]
+        assert parsed[-1]["state"] == "stopping" and float(parsed[-1]["u"]) == 0.0
+        assert not any(r["state"] == "fault" for r in parsed)
+        running = [abs(float(r["theta2_dot"])) for r in parsed if r["state"] == "running"]
+        # No rate spike from a mis-stamped TPDO (item 1): the estimate's peak is the wheel's.
+        true_peak = max(abs(r[4]) for r in rows)
+        assert max(running) < 1.25 * true_peak + 10.0, (max(running), true_peak)
     finally:
         for proc in procs:
             if proc.poll() is None:

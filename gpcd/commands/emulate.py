@@ -1,7 +1,9 @@
-"""``gpcd emulate``: the simulated pendulum behind a pty, a counter folder and an IIO DAC folder.
+"""``gpcd emulate``: the simulated pendulum behind a pty, a counter folder and an IIO DAC folder,
+or (``--can``) behind a pty and a CANopen drive on python-can's ``udp_multicast`` bus.
 
-Prints (or writes, ``--write-config PATH``) a rig config pointing the real drivers at them, then
-runs until SIGTERM / SIGINT or ``--duration``; ``gpcd start --config <that>`` drives the emulated
+Prints (or writes, ``--write-config PATH``) a rig config pointing the real drivers at them — the
+``--config`` it was given with only ``drivers`` replaced and ``safety.arming: auto`` — then runs
+until SIGTERM / SIGINT or ``--duration``; ``gpcd start --config <that>`` drives the emulated
 pendulum across a process boundary.
 """
 
@@ -15,9 +17,27 @@ import tempfile
 import time
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING, Any
 
-from gpcd.cli import EXIT_OK, RuntimeFailure, UsageError, add_common, config_of, positive_float
-from sim.emulator import Emulator, EmulatorOptions, Push
+from gpcd.cli import (
+    EXIT_OK,
+    RuntimeFailure,
+    UsageError,
+    add_common,
+    config_of,
+    positive_float,
+    print_json,
+)
+
+if TYPE_CHECKING:
+    from sim.emulator import CanDrive, Emulator, EmulatorOptions, Push
+
+CAN_GROUP = "239.74.163.2"
+"""python-can's default IPv4 group for ``udp_multicast`` (UdpMulticastBus.DEFAULT_GROUP_IPv4)."""
+CAN_PORT = 43113
+"""python-can's default ``udp_multicast`` port."""
+TRANSMISSION = {"sync": 1, "async": 255}
+"""The PDO transmission types (CiA 301) of ``--tpdo`` and ``--rpdo``: at SYNC, on the event."""
 
 
 def _probability(text: str) -> float:
@@ -31,6 +51,8 @@ def _probability(text: str) -> float:
 
 
 def _push(text: str) -> Push:
+    from sim.emulator import Push
+
     try:
         return Push.parse(text)
     except ValueError as exc:
@@ -44,9 +66,9 @@ def _sign(text: str) -> int:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("emulate", help="emulate a rig (pty inclinometer, counter, IIO DAC) "
-                       "for the real drivers")
-    add_common(p, json_flag=False)
+    p = sub.add_parser("emulate", help="emulate a rig (pty inclinometer, counter, IIO DAC or a "
+                       "CANopen drive) for the real drivers")
+    add_common(p)
     p.add_argument("--dir", metavar="DIR", help="where to lay out the counter and DAC folders "
                    "(default: a new temporary folder, removed at exit)")
     p.add_argument("--write-config", metavar="PATH", help="write the rig config here instead "
@@ -71,28 +93,80 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the plant's inertia error (eq 14), e.g. 0.45")
     p.add_argument("--truth", metavar="CSV", help="write the true states every 10 ms")
     p.add_argument("--seed", type=int, default=0, help="seed of the line noise")
+    can_group = p.add_argument_group("CAN", "the encoder and motor as a CANopen drive on "
+                                     "python-can's udp_multicast bus (needs msgpack: "
+                                     "pip install 'gpcd[can]')")
+    can_group.add_argument("--can", action="store_true", help="emulate the CAN drive instead of "
+                           "the counter and the DAC")
+    can_group.add_argument("--can-channel", default=CAN_GROUP, metavar="GROUP",
+                           help=f"the multicast group (default {CAN_GROUP})")
+    can_group.add_argument("--can-port", type=int, default=CAN_PORT, metavar="PORT",
+                           help=f"the UDP port (default {CAN_PORT})")
+    can_group.add_argument("--node-id", type=int, default=1, metavar="N",
+                           help="the drive's node id, 1 to 127 (default 1)")
+    can_group.add_argument("--tpdo", choices=sorted(TRANSMISSION), default="sync",
+                           help="the position TPDO: sent at each SYNC (transmission type 1, "
+                           "the default) or every 1 ms (type 255)")
+    can_group.add_argument("--rpdo", choices=sorted(TRANSMISSION), default="sync",
+                           help="the current RPDO: applied at the next SYNC (type 1, the "
+                           "default) or at once (type 255)")
     p.set_defaults(func=main)
 
 
-def main(args: argparse.Namespace) -> int:
-    config = config_of(args)
+def _check(args: argparse.Namespace) -> None:
+    """Refuse bad arguments before anything is laid out."""
     if not -90.0 < args.initial_tilt_deg < 90.0:
-        raise UsageError("gpcd emulate: --initial-tilt-deg must be within ±90")
+        raise UsageError("emulate: --initial-tilt-deg must be within ±90")
     if args.inertia_error <= -1.0:
-        raise UsageError("gpcd emulate: --inertia-error must be > -1")
+        raise UsageError("emulate: --inertia-error must be > -1")
+    if not 1 <= args.node_id <= 127:
+        raise UsageError(f"emulate: --node-id must be 1 to 127, not {args.node_id}")
+    if not 1 <= args.can_port <= 65535:
+        raise UsageError(f"emulate: --can-port must be 1 to 65535, not {args.can_port}")
+    for flag, path in (("--write-config", args.write_config), ("--truth", args.truth)):
+        if path is not None and not Path(path).parent.is_dir():
+            raise UsageError(f"emulate: {flag} {path}: no folder {Path(path).parent}")
+
+
+def _can_drive(args: argparse.Namespace, options: EmulatorOptions) -> CanDrive:
+    import can
+
+    from sim.emulator import CanDrive
+
+    try:
+        bus = can.Bus(interface="udp_multicast", channel=args.can_channel, port=args.can_port)
+    except (can.CanError, OSError, ValueError) as exc:
+        hint = " (pip install 'gpcd[can]')" if "msgpack" in str(exc) else ""
+        raise RuntimeFailure(f"emulate: cannot open the udp_multicast bus "
+                             f"{args.can_channel}:{args.can_port}: {exc}{hint}") from None
+    return CanDrive(bus, args.node_id, options, tpdo_type=TRANSMISSION[args.tpdo],
+                    rpdo_type=TRANSMISSION[args.rpdo], sample_at_arrival=True,
+                    bus_options={"interface": "udp_multicast", "channel": args.can_channel,
+                                 "port": args.can_port})
+
+
+def main(args: argparse.Namespace) -> int:
+    _check(args)
+    from sim.emulator import Emulator, EmulatorOptions, source_mapping
+
+    config = config_of(args)
+    source = source_mapping(args.config)
     options = EmulatorOptions(initial_tilt_deg=args.initial_tilt_deg, pushes=tuple(args.push),
                               hold_deg=args.hold_deg, line_noise=args.line_noise,
                               bad_checksums=args.bad_checksums, motor_sign=args.motor_sign,
                               encoder_sign=args.encoder_sign, seed=args.seed,
                               inertia_error=args.inertia_error)
+    drive = _can_drive(args, options) if args.can else None
     folder = Path(args.dir) if args.dir else Path(tempfile.mkdtemp(prefix="gpcd-emulate-")) / "rig"
     truth = None
     try:
         # Line-buffered: a reader of the file sees the plant within one row (10 ms).
         truth = open(args.truth, "w", encoding="utf-8", buffering=1) if args.truth else None
-        emulator = Emulator(config, folder, options, truth=truth)
+        emulator = Emulator(config, folder, options, truth=truth, can_drive=drive)
         emulator.open()
     except OSError as exc:
+        if drive is not None:
+            drive.bus.shutdown()
         raise RuntimeFailure(f"emulate: cannot lay out the rig: {exc}") from None
     stopping = False
 
@@ -103,21 +177,28 @@ def main(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     try:
-        text = emulator.rig_config()
+        text = emulator.rig_config(source)
         if args.write_config:
             # Written whole then renamed, so a reader polling for it never sees half.
             tmp = f"{args.write_config}.tmp{os.getpid()}"
             Path(tmp).write_text(text, encoding="utf-8")
             os.replace(tmp, args.write_config)
-            print(f"gpcd emulate: rig at {folder}, inclinometer on {emulator.rig.port}, "  # type: ignore[union-attr]
-                  f"config in {args.write_config}", flush=True)
+        if args.json:
+            print_json(_summary(args, emulator, None if args.write_config else text))
+        elif args.write_config:
+            where = f"rig at {folder}, " if emulator.rig is not None else \
+                f"CAN drive {args.node_id} on udp_multicast {args.can_channel}:{args.can_port}, "
+            print(f"gpcd emulate: {where}inclinometer on {emulator.pty.port}, "
+                  f"config in {args.write_config}")
         else:
             sys.stdout.write(text)
-            sys.stdout.flush()
+        sys.stdout.flush()
         end = None if args.duration is None else time.monotonic() + args.duration
         emulator.run(lambda: stopping or (end is not None and time.monotonic() >= end))
     finally:
         emulator.close()
+        if drive is not None:
+            drive.bus.shutdown()
         if truth is not None:
             truth.close()
         if not args.dir:
@@ -126,3 +207,13 @@ def main(args: argparse.Namespace) -> int:
             except OSError:
                 pass
     return EXIT_OK
+
+
+def _summary(args: argparse.Namespace, emulator: Emulator, text: str | None) -> dict[str, Any]:
+    """What ``--json`` prints once the rig is up."""
+    drive = emulator.can_drive
+    return {"inclinometer_port": emulator.pty.port,
+            "rig_dir": str(emulator.folder) if emulator.rig is not None else None,
+            "can": None if drive is None else {**drive.bus_options, "node_id": drive.node_id,
+                                               "tpdo": args.tpdo, "rpdo": args.rpdo},
+            "config_path": args.write_config, "config": text}
