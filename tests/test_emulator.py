@@ -12,7 +12,9 @@ import json
 import math
 import random
 import signal
+import struct
 import subprocess
+import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -20,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
+import canopen as canopen_stack  # the PyPI package; drivers.canopen is gpcd's codecs
 import pytest
 import yaml
 from drivertools import GPCD, close_rig, emulated_rig, wait_for_frames
@@ -514,3 +517,61 @@ def test_daemon_holds_the_emulated_can_drive_across_processes(tmp_path: Path) ->
             if proc.poll() is None:
                 proc.terminate()
                 proc.wait(timeout=10)
+
+
+def test_the_emulated_drive_obeys_an_independent_canopen_master() -> None:
+    """The ``canopen`` package as the master (NMT, SYNC producer, heartbeat consumer), so the
+    emulated drive is checked against a CANopen stack other than gpcd's own codecs."""
+    channel = f"gpcd-emu-{uuid.uuid4().hex}"
+    network = canopen_stack.Network()
+    network.connect(interface="virtual", channel=channel)
+    node = network.add_node(5, canopen_stack.ObjectDictionary())
+    states: list[int] = []
+    node.nmt.add_heartbeat_callback(states.append)
+    positions: list[int] = []
+    network.subscribe(0x185, lambda can_id, data, stamp: positions.append(
+        struct.unpack_from("<i", data)[0]))
+    drive_bus = can.Bus(interface="virtual", channel=channel)
+    drive = CanDrive(drive_bus, 5, EmulatorOptions(), heartbeat_s=0.02)
+    stop = threading.Event()
+
+    def serve() -> None:
+        drive.boot(time.monotonic_ns())
+        while not stop.is_set():
+            drive.serve(time.monotonic_ns(), 1.0)  # the wheel at 1 rad
+            time.sleep(0.0005)
+
+    server = threading.Thread(target=serve)
+    server.start()
+
+    def until(predicate: Callable[[], bool], what: str) -> None:
+        deadline = time.monotonic() + 5.0
+        while not predicate():
+            assert time.monotonic() < deadline, what
+            time.sleep(0.005)
+
+    try:
+        until(lambda: 0x7F in states, "a heartbeat after the boot-up")
+        assert states[0] == 0 and node.nmt.state == "PRE-OPERATIONAL"
+        network.sync.transmit()
+        time.sleep(0.05)
+        assert positions == []  # no PDO before NMT start
+        node.nmt.state = "OPERATIONAL"  # canopen sends NMT start to node 5
+        until(lambda: node.nmt.state == "OPERATIONAL" and states[-1] == 0x05, "operational")
+        network.sync.start(0.01)  # canopen's own SYNC producer
+        until(lambda: len(positions) >= 10, "TPDOs at SYNC")
+        network.sync.stop()
+        assert set(positions) == {round(1.0 * COUNTS_PER_REV / (2 * math.pi))}
+        network.send_message(0x205, struct.pack("<h", 1234))
+        time.sleep(0.05)
+        assert drive.setpoint_ma == 0  # a synchronous RPDO waits for SYNC
+        network.sync.transmit()
+        until(lambda: drive.setpoint_ma == 1234, "the setpoint applied at SYNC")
+        node.nmt.state = "STOPPED"
+        until(lambda: states[-1] == 0x04, "stopped")
+        assert drive.setpoint_ma == 0
+    finally:
+        stop.set()
+        server.join()
+        network.disconnect()
+        drive_bus.shutdown()
