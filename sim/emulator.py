@@ -557,4 +557,4 @@ class Emulator:
                 "# safety.arming is auto only because nobody stands beside an emulated "
                 "pendulum;\n# a real rig keeps the default, manual: `gpcd arm` once a person "
                 "holds it upright.\n"
-                + yaml.safe_dump(data, sort_keys=False, default_flow_style=None))
+                + yaml.safe_dump(data, sort_keys=False, default_flow_style=False))
