@@ -51,7 +51,7 @@ class ControllerStep:
         w2 = self.theta2_dot = est.theta2_dot
         sup = self.supervisor
         reason = check(self.limits, th1, w1, w2, now_ns - est.body_stamp_ns,
-                       now_ns - est.wheel_stamp_ns)
+                       now_ns - est.wheel_stamp_ns, sup.state == RUNNING)
         if reason is not None:
             sup.latch(reason)
         if inclinometer is not None:

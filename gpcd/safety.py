@@ -1,7 +1,8 @@
 """Safety: the pure checks of a state, and the arming state machine (DESIGN.md §Safety).
 
 disarmed → ``arm`` → idle → |θ1| < engage_tilt → running; any check failing latches "fault" with
-its reason until ``reset``. Outside "running" the commanded torque is zero.
+its reason until ``reset``. Outside "running" the commanded torque is zero, and the tilt limit
+does not apply (only a running controller can be in a tilt fault).
 """
 
 from __future__ import annotations
@@ -32,11 +33,15 @@ class Limits:
 
 
 def check(limits: Limits, theta1: float, theta1_dot: float, theta2_dot: float,
-          body_age_ns: int, wheel_age_ns: int) -> str | None:
-    """The reason the state is unsafe, or None. Ages: time since each sensor's last sample."""
+          body_age_ns: int, wheel_age_ns: int, running: bool = True) -> str | None:
+    """The reason the state is unsafe, or None. Ages: time since each sensor's last sample.
+
+    The tilt limit applies only while ``running``: a body resting on its stop beyond
+    ``max_tilt_deg`` with zero torque is not a fault, it waits outside the engage window. The
+    sensor checks (non-finite, wheel speed, silence) hold in every state."""
     if not (math.isfinite(theta1) and math.isfinite(theta1_dot) and math.isfinite(theta2_dot)):
         return "non-finite state estimate"
-    if abs(theta1) > limits.max_tilt_rad:
+    if running and abs(theta1) > limits.max_tilt_rad:
         return (f"tilt {math.degrees(theta1):.1f} deg beyond max_tilt_deg "
                 f"{math.degrees(limits.max_tilt_rad):g}")
     if abs(theta2_dot) > limits.max_wheel_speed_rad_s:

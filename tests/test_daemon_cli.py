@@ -152,8 +152,10 @@ def test_a_stale_pid_file_is_taken_over(tmp_path: Path) -> None:
 
 
 def test_a_fault_survives_a_restart_until_reset(tmp_path: Path, daemon: Any) -> None:
-    faulting = write_config(tmp_path, safety={"engage_tilt_deg": 4, "max_tilt_deg": 5})
-    r = gpcd("start", "--config", str(faulting), "--duration", "0.5")
+    # engaged at 10°, a 10 mV motor cannot hold it: a tilt fault while running
+    faulting = write_config(tmp_path, safety={"engage_tilt_deg": 11, "max_tilt_deg": 12},
+                            motor={"voltage_limit": 0.01})
+    r = gpcd("start", "--config", str(faulting), "--duration", "1.5")
     assert r.returncode == 3, r.stderr
     assert "tilt" in (faultlatch.load(tmp_path / "state") or "")
     # upright exactly: the unpowered sim pendulum stays there while the fault holds the torque at 0

@@ -340,3 +340,34 @@ def test_the_cycle_creates_no_lasting_containers(tmp_path: Path, estimator: str,
         gc.set_threshold(*old)
     assert service.supervisor.state_name == "running"
     assert collections.count("start") <= 20
+
+
+@pytest.mark.parametrize("armed", [False, True])
+def test_a_rig_resting_beyond_max_tilt_waits_instead_of_faulting(tmp_path: Path,
+                                                                 armed: bool) -> None:
+    """Disarmed, or idle outside the engage window, at 40° on the stop: no fault, zero torque;
+    arming is accepted; once lifted into the window it engages."""
+    cfg = make_config(safety={"arming": "manual"}, sim={"initial_tilt_deg": 40.0})
+    h = Harness(tmp_path, cfg, armed=armed)
+    h.cycles(20)
+    assert h.supervisor.state_name == ("idle" if armed else "disarmed") and h.torque == 0.0
+    if not armed:
+        assert h.service.handle({"cmd": "arm"}) == {"ok": True, "state": "idle"}
+        h.cycles(5)
+        assert h.supervisor.state_name == "idle"
+    truth = h.drivers.inclinometer.truth  # type: ignore[attr-defined]
+    truth.theta1, truth.theta1_dot = math.radians(1.0), 0.0
+    h.cycles(3)
+    assert h.supervisor.state_name == "running"
+
+
+def test_a_silent_sensor_faults_even_while_disarmed(tmp_path: Path) -> None:
+    h = Harness(tmp_path, make_config(safety={"arming": "manual"}), armed=False)
+    faulty = Faulty(h.drivers.inclinometer)
+    h.service.cycle_work.inclinometer = faulty  # type: ignore[assignment]
+    h.cycles(3)
+    assert h.supervisor.state_name == "disarmed"
+    faulty.mode = "silent"
+    h.cycles(10)
+    assert h.supervisor.state_name == "fault"
+    assert "inclinometer silent" in (h.supervisor.fault_reason or "")

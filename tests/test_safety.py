@@ -139,3 +139,15 @@ def test_stop_enters_stopping() -> None:
     assert sup.state == STOPPING
     sup.engage_if(0.0, LIMITS)
     assert sup.state == STOPPING
+
+
+def test_the_tilt_limit_applies_only_while_running() -> None:
+    """A body resting beyond max_tilt with the controller idle or disarmed is no fault; the
+    sensor checks still are, in every state."""
+    assert check(LIMITS, math.radians(40.0), 0.0, 0.0, 0, 0, running=False) is None
+    assert "max_tilt_deg" in (check(LIMITS, math.radians(40.0), 0.0, 0.0, 0, 0, running=True)
+                              or "")
+    assert "non-finite" in (check(LIMITS, math.nan, 0.0, 0.0, 0, 0, running=False) or "")
+    assert "wheel speed" in (check(LIMITS, 0.0, 0.0, 1600.0, 0, 0, running=False) or "")
+    assert "silent" in (check(LIMITS, math.radians(40.0), 0.0, 0.0, 60_000_000, 0,
+                              running=False) or "")
