@@ -13,8 +13,11 @@ import os
 import time
 from pathlib import Path
 
+from gpcd import safefile
 from gpcd.paths import FAULT_FILE, RUNNING_FILE
 
+MAX_BYTES = 1 << 16
+"""A latch is a short JSON object; more is not read [bytes]."""
 UNCLEAN_END = "the previous run ended without a safe stop (killed, a watchdog abort, a power cut)"
 
 
@@ -23,30 +26,51 @@ def path(state_dir: Path) -> Path:
 
 
 def persist(state_dir: Path, reason: str) -> None:
-    """Write the latch atomically (temp file, fsync, rename)."""
+    """Write the latch atomically (temp file, fsync, rename). The temp file is created
+    exclusively and never through a link (the state directory is the service user's)."""
     state_dir.mkdir(parents=True, exist_ok=True)
     target = path(state_dir)
     tmp = target.with_suffix(".tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump({"reason": reason, "time": time.time(), "pid": os.getpid()}, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, target)
-    # the rename itself must reach the disk, or a power cut can lose the latch
-    fd = os.open(state_dir, os.O_RDONLY | os.O_DIRECTORY)
+    data = json.dumps({"reason": reason, "time": time.time(), "pid": os.getpid()}).encode()
+    fd = safefile.recreate(tmp, 0o644)
     try:
-        os.fsync(fd)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, target)  # a rename replaces a link at ``target``, never follows it
+    except BaseException:
+        _unlink(tmp)
+        raise
+    # the rename itself must reach the disk, or a power cut can lose the latch
+    dfd = os.open(state_dir, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(dfd)
     finally:
-        os.close(fd)
+        os.close(dfd)
+
+
+def _unlink(p: Path) -> bool:
+    try:
+        p.unlink()
+    except FileNotFoundError:
+        return False
+    return True
 
 
 def load(state_dir: Path) -> str | None:
-    """The persisted reason, or None. An unreadable latch is still a latch."""
+    """The persisted reason, or None. An unreadable latch is still a latch: a link, another
+    user's file or a non-file is reported as one, and never read."""
     target = path(state_dir)
     try:
-        data = json.loads(target.read_text("utf-8"))
+        fd = safefile.open_existing(target)
     except FileNotFoundError:
         return None
+    except OSError:
+        return f"unreadable fault latch {target}"
+    try:
+        with os.fdopen(fd, "rb") as f:
+            data = json.loads(f.read(MAX_BYTES + 1)[:MAX_BYTES].decode("utf-8"))
     except (OSError, ValueError):
         return f"unreadable fault latch {target}"
     reason = data.get("reason") if isinstance(data, dict) else None
@@ -55,25 +79,23 @@ def load(state_dir: Path) -> str | None:
 
 def clear(state_dir: Path) -> bool:
     """Remove the latch; True if there was one."""
-    try:
-        path(state_dir).unlink()
-    except FileNotFoundError:
-        return False
-    return True
+    return _unlink(path(state_dir))
 
 
 def mark_running(state_dir: Path) -> bool:
-    """Write the running marker; True if an earlier run had left one behind."""
+    """Write the running marker; True if an earlier run had left one behind (anything at its
+    path counts, a link included, which is removed, never written through)."""
     state_dir.mkdir(parents=True, exist_ok=True)
     marker = state_dir / RUNNING_FILE
-    left_behind = marker.exists()
-    marker.write_text(f"{os.getpid()}\n")
+    left_behind = os.path.lexists(marker)
+    fd = safefile.recreate(marker, 0o644)
+    try:
+        os.write(fd, f"{os.getpid()}\n".encode())
+    finally:
+        os.close(fd)
     return left_behind
 
 
 def clear_running(state_dir: Path) -> None:
     """Remove the running marker: the last step of a clean exit."""
-    try:
-        (state_dir / RUNNING_FILE).unlink()
-    except FileNotFoundError:
-        pass
+    _unlink(state_dir / RUNNING_FILE)

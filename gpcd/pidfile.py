@@ -10,6 +10,8 @@ import fcntl
 import os
 from pathlib import Path
 
+from gpcd import safefile
+
 
 class AlreadyRunning(Exception):
     """The runtime directory is not ours to take: another daemon holds it, or another user
@@ -25,10 +27,14 @@ class PidFile:
         folder = self.path.parent
         folder.mkdir(mode=0o750, parents=True, exist_ok=True)
         owner = folder.stat().st_uid
-        if os.geteuid() != 0 and owner != os.geteuid():
-            # another user's folder (a predictable /tmp path, say) could spoof our socket
+        if owner != os.geteuid():
+            # another user's folder (a predictable /tmp path, the service user's /run/gpcd
+            # when root starts by hand) could spoof our socket or plant links: root included
             raise AlreadyRunning(f"runtime directory {folder} belongs to uid {owner}, not to us")
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        try:
+            fd = safefile.open_or_create(self.path, os.O_RDWR, 0o644)
+        except OSError as exc:
+            raise AlreadyRunning(f"pid file {self.path}: {exc.strerror}") from None
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -53,15 +59,21 @@ class PidFile:
 
 def read_pid(path: Path) -> int | None:
     try:
-        return int(path.read_text().strip())
+        fd = safefile.open_existing(path)
+    except OSError:
+        return None
+    try:
+        return int(os.read(fd, 32).strip())
     except (OSError, ValueError):
         return None
+    finally:
+        os.close(fd)
 
 
 def holder(path: Path) -> int | None:
     """The pid of the daemon holding ``path``'s lock, or None if no daemon holds it."""
     try:
-        fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
+        fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC | os.O_NOFOLLOW)
     except FileNotFoundError:
         return None
     try:

@@ -7,10 +7,12 @@ units; ``t`` is the cycle's scheduled deadline minus the first one's; the state 
 
 from __future__ import annotations
 
+import errno
 import os
 from pathlib import Path
 from typing import TextIO
 
+from gpcd import safefile
 from gpcd.safety import STATE_NAMES
 
 BASE_COLUMNS = ("cycle", "t", "theta1", "theta1_dot", "theta2", "theta2_dot", "u", "voltage",
@@ -71,11 +73,26 @@ class TelemetryRing:
             for j, v in enumerate(values)) + "\n"
 
 
+ROTATE_OPS = 8
+"""Renames one bounded :meth:`CsvWriter.drain` may spend on a rotation (~10 µs each)."""
+
+
 class CsvWriter:
     """Writes ring rows to ``path``, rotating to ``path.1`` … ``path.keep`` past ``max_bytes``.
 
     Rows are never dropped: :meth:`drain` writes every row put since the last call (the ring must
     be large enough for the slack between calls; :attr:`lost` counts rows that were not).
+
+    A rotation renames only the generations that exist, found by one listing of the folder at
+    start, never by probing ``keep`` names. A bounded :meth:`drain` spends at most
+    :data:`ROTATE_OPS` renames on it, so a long shift is spread over several slack slices while
+    the rows keep going to the current file (which then outgrows ``max_bytes`` by what those
+    slices bring); an unbounded drain finishes it. A shift cut short by the exit leaves a gap
+    in the numbers, which keeps the order: the next shift stops at the gap. Files are never
+    opened through a link, and a link or hard link in the way is replaced, not written through.
+
+    After a write error (:meth:`fail`) :attr:`error` holds its errno name, and
+    :meth:`lost_rows` counts every row not known to be on disk.
     """
 
     def __init__(self, path: str | Path, ring: TelemetryRing, *, max_bytes: int = 0,
@@ -86,37 +103,105 @@ class CsvWriter:
         self.keep = keep
         self.next_row = 0
         self.lost = 0
+        self.error: str | None = None
+        self.flushed_row = 0
+        """Rows before this one were flushed to the file without error."""
         self.header = ",".join(ring.columns) + "\n"
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        if self.keep > 0 and self.path.exists() and self.path.stat().st_size > 0:
-            self._shift()  # the last run's file (one that faulted, say) is kept, not overwritten
+        self._generations = self._existing_generations() if keep > 0 else 0
+        """``path.1`` … ``path.<this>`` exist (the first gap ends the run: nothing past it
+        moves)."""
+        self._shift_n: int | None = None
+        """The next ``path.n`` to move to ``path.n+1`` while a rotation is under way (0: the
+        current file itself), else None."""
+        self._size = 0
+        self._budget: int | None = None
+        """Renames the current :meth:`drain` may still spend on a rotation (None: no bound)."""
+        if self.keep > 0 and self._nonempty(self.path):
+            self._start_rotation()
+            self._advance()  # the last run's file (one that faulted, say) is kept
         self._file: TextIO = self._open()
 
+    def _name(self, n: int) -> Path:
+        return self.path.with_name(f"{self.path.name}.{n}")
+
+    @staticmethod
+    def _nonempty(p: Path) -> bool:
+        try:
+            return os.lstat(p).st_size > 0
+        except FileNotFoundError:
+            return False
+
+    def _existing_generations(self) -> int:
+        """How many of ``path.1``, ``path.2``, … exist without a gap: one folder listing."""
+        prefix = self.path.name + "."
+        found: set[int] = set()
+        with os.scandir(self.path.parent) as entries:
+            for entry in entries:
+                tail = entry.name[len(prefix):]
+                if entry.name.startswith(prefix) and tail.isdigit() and tail[0] != "0":
+                    n = int(tail)
+                    if n <= self.keep:
+                        found.add(n)
+        g = 0
+        while g + 1 in found:
+            g += 1
+        return g
+
     def _open(self) -> TextIO:
-        f = open(self.path, "w", encoding="ascii", buffering=1 << 16)
+        fd = safefile.recreate(self.path, 0o644)
+        f = os.fdopen(fd, "w", encoding="ascii", buffering=1 << 16)
         f.write(self.header)
         self._size = len(self.header)
         return f
 
-    def _shift(self) -> None:
-        """path → path.1 → … → path.keep (the oldest dropped)."""
-        for n in range(self.keep - 1, 0, -1):
-            older = self.path.with_name(f"{self.path.name}.{n}")
-            if older.exists():
-                os.replace(older, self.path.with_name(f"{self.path.name}.{n + 1}"))
-        os.replace(self.path, self.path.with_name(f"{self.path.name}.1"))
+    def _start_rotation(self) -> None:
+        self._shift_n = min(self._generations, self.keep - 1)
+
+    def _spend(self) -> bool:
+        """Take one rename from this drain's budget; False when it is spent."""
+        if self._budget is None:
+            return True
+        if self._budget <= 0:
+            return False
+        self._budget -= 1
+        return True
+
+    def _advance(self) -> bool:
+        """The renames of the rotation under way that the budget allows; True once done (the
+        current file is then ``path.1``)."""
+        n = self._shift_n
+        assert n is not None
+        while n > 0 and self._spend():
+            os.replace(self._name(n), self._name(n + 1))
+            n -= 1
+        self._shift_n = n
+        if n > 0 or not self._spend():
+            return False
+        os.replace(self.path, self._name(1))
+        self._generations = min(self._generations + 1, self.keep)
+        self._shift_n = None
+        return True
 
     def _rotate(self) -> None:
-        self._file.close()
-        if self.keep > 0:
-            self._shift()
-        self._file = self._open()
+        """Rotate, or go on rotating, the current file within the budget."""
+        if self.keep == 0:  # truncate: a new file in place of the old, never through a link
+            self._file.close()
+            self._file = self._open()
+            return
+        if self._shift_n is None:
+            self._start_rotation()
+        if self._advance():
+            old, self._file = self._file, self._open()
+            old.close()  # flushes the rows still buffered into the renamed file
 
     def pending(self) -> int:
         return self.ring.written - self.next_row
 
     def drain(self, max_rows: int | None = None) -> int:
-        """Write up to ``max_rows`` pending rows (all when None); returns how many were written."""
+        """Write up to ``max_rows`` pending rows (all when None); returns how many were written.
+
+        Bounded (``max_rows`` given), a rotation costs at most :data:`ROTATE_OPS` renames."""
         ring = self.ring
         oldest = ring.written - ring.capacity
         if self.next_row < oldest:
@@ -124,9 +209,11 @@ class CsvWriter:
             self.next_row = oldest
         end = ring.written if max_rows is None else min(ring.written, self.next_row + max_rows)
         n = end - self.next_row
+        self._budget = None if max_rows is None else ROTATE_OPS
         for row in range(self.next_row, end):
             line = ring.format_row(row)
-            if self.max_bytes and self._size + len(line) > self.max_bytes:
+            if self.max_bytes and (self._shift_n is not None
+                                   or self._size + len(line) > self.max_bytes):
                 self._rotate()
             self._file.write(line)
             self._size += len(line)
@@ -135,9 +222,27 @@ class CsvWriter:
 
     def flush(self) -> None:
         self._file.flush()
+        self.flushed_row = self.next_row
+
+    def fail(self, exc: OSError) -> None:
+        """Stop after a write error: :attr:`error` names it, and the rows written since the
+        last good flush count as lost (they were in the buffer the disk refused)."""
+        self.error = errno.errorcode.get(exc.errno or 0, "EIO")
+        self.next_row = self.flushed_row
+        try:
+            self._file.close()
+        except OSError:
+            pass
+
+    def lost_rows(self) -> int:
+        """Rows that never reached the file: counted losses, and after :meth:`fail` every row
+        put since."""
+        return self.lost + (self.pending() if self.error is not None else 0)
 
     def close(self) -> None:
-        """Write every pending row, then close."""
+        """Write every pending row, then close (after :meth:`fail`, nothing more is written)."""
+        if self.error is not None:
+            return
         if not self._file.closed:
             self.drain()
             self._file.close()

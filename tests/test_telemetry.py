@@ -157,3 +157,59 @@ def test_a_new_writer_keeps_the_last_runs_file(tmp_path: Path) -> None:
     writer.close()
     assert (tmp_path / "t.csv.1").read_text() == "cycle,t\n0,0\n"
     assert path.read_text().startswith("cycle,t,theta1")
+
+
+def test_a_huge_keep_costs_nothing_at_start(tmp_path: Path,
+                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    """keep = 10⁹: the start lists the folder once, it never probes 10⁹ names."""
+    import os
+
+    probes: list[object] = []
+    for name in ("stat", "lstat"):
+        real = getattr(os, name)
+        monkeypatch.setattr(os, name, lambda p, *a, _r=real, **k:
+                            (probes.append(p), _r(p, *a, **k))[1])
+    path = tmp_path / "run.csv"
+    path.write_text("cycle\n1\n")
+    for n in (1, 2, 3):
+        path.with_name(f"run.csv.{n}").write_text(f"cycle\n{n}\n")
+    w = CsvWriter(path, TelemetryRing(8, with_truth=False), max_bytes=4096, keep=10**9)
+    w.close()
+    assert len(probes) < 20
+    assert [path.with_name(f"run.csv.{n}").read_text() for n in (1, 2, 3, 4)] == [
+        "cycle\n1\n", "cycle\n1\n", "cycle\n2\n", "cycle\n3\n"]
+
+
+def test_a_long_rotation_is_spread_over_bounded_drains(tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    """keep = 100 000, max_bytes = 4096, 300 generations on disk: each bounded drain renames at
+    most ROTATE_OPS files, rows keep flowing to the current file, and once the shift is done
+    every row is there exactly once, in order."""
+    import os
+
+    from gpcd import telemetry
+
+    path = tmp_path / "run.csv"
+    for n in range(1, 301):
+        path.with_name(f"run.csv.{n}").write_text(f"cycle\n{-n}\n")
+    ring = TelemetryRing(4096, with_truth=True)
+    w = CsvWriter(path, ring, max_bytes=4096, keep=100_000)
+    renames: list[int] = []
+    real = os.replace
+    monkeypatch.setattr(os, "replace", lambda a, b: (renames.append(1), real(a, b))[0])
+    worst = 0
+    n = 0
+    for _ in range(200):
+        for _ in range(5):
+            put(ring, n)
+            n += 1
+        before = len(renames)
+        while w.drain(16):
+            pass
+        worst = max(worst, len(renames) - before)
+    w.close()
+    assert 0 < worst <= 2 * telemetry.ROTATE_OPS
+    files = [path.with_name(f"run.csv.{k}") for k in range(400, 0, -1)] + [path]
+    cycles = [c for f in files if f.exists() for c in read_cycles(f) if c >= 0]
+    assert cycles == list(range(n))
+    assert read_cycles(path.with_name("run.csv.301"))[0] <= -1
