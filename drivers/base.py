@@ -60,6 +60,12 @@ class Driver(ABC):
     bad_bytes: int = 0
     """Bytes or messages received and rejected (bad checksum, garbage, wrong length)."""
 
+    @property
+    def warning(self) -> str | None:
+        """A condition worth an operator's eye that is not (yet) a fault, while it lasts (a CAN
+        bus gone error-passive); shown by ``gpcd status``."""
+        return None
+
     @classmethod
     @abstractmethod
     def from_options(cls, options: Section, ctx: DriverContext) -> Driver:
@@ -113,6 +119,15 @@ class MotorOutput(Driver):
     def write(self, torque_nm: float) -> None:
         """Command ``torque_nm``; the driver applies ``motor.sign`` and its own scaling."""
 
+    zero_failed: bool = False
+    """True when the last :meth:`zero` could not be written, so the torque may not be 0. Unlike
+    the sticky :attr:`fault_reason` (a lost heartbeat, say), it speaks of that write alone."""
+
     def zero(self) -> None:
-        """Command zero torque: every exit path calls this."""
+        """Command zero torque: every exit path calls this. A write that raises, or that sets
+        :attr:`fault_reason` where there was none, sets :attr:`zero_failed`; a driver that knows
+        better (a fault already set, then a failing write) overrides this and says so."""
+        before = self.fault_reason
+        self.zero_failed = True
         self.write(0.0)
+        self.zero_failed = before is None and self.fault_reason is not None

@@ -25,7 +25,7 @@ import structlog
 
 from drivers.base import DriverContext, DriverError
 from drivers.registry import Drivers, build_all
-from gpcd import faultlatch, logs, paths, rt
+from gpcd import faultlatch, logs, paths, rt, safefile
 from gpcd.clock import HeldClock
 from gpcd.config import Config, DriverSpec
 from gpcd.control import ControlServer
@@ -76,7 +76,7 @@ class ControlService:
                  stats: LoopStats, end_ns: int | None = None,
                  log: structlog.typing.FilteringBoundLogger | None = None,
                  gain: Gain | None = None, stop: StopRequest | None = None,
-                 on_ready: Callable[[], None] | None = None) -> None:
+                 on_ready: Callable[[], None] | None = None, dry_run: bool = False) -> None:
         self.config = config
         self.drivers = drivers
         self.supervisor = supervisor
@@ -107,6 +107,10 @@ class ControlService:
         self.last_gc_ns = self.started_ns
         self.log = log if log is not None else logs.get()
         self.failed_writer: CsvWriter | None = None
+        self.dry_run = dry_run
+        self.latch_unsaved = False
+        """A latched fault could not be written to the state directory: the exit path then
+        keeps the running marker, so the next start assumes the worst."""
         self.step.reset(self.started_ns)
 
     # -- the cycle: no allocation of containers, no I/O but the drivers', no logging ----------
@@ -181,15 +185,18 @@ class ControlService:
         if self.stopped:
             return False
         if self.writer is not None:
+            writer = self.writer
             try:
-                while clock() < budget_end and self.writer.drain(TELEMETRY_SLICE_ROWS):
+                while clock() < budget_end and writer.drain(TELEMETRY_SLICE_ROWS):
                     pass
                 if now - self.last_flush_ns > 1_000_000_000 and clock() < budget_end:
-                    self.writer.flush()
+                    writer.flush()
                     self.last_flush_ns = now
             except OSError as exc:  # a full or vanished disk must not stop the balancing
-                self.log.error("telemetry stopped", path=str(self.writer.path), error=str(exc))
-                self.failed_writer, self.writer = self.writer, None
+                writer.fail(exc)
+                self.failed_writer, self.writer = writer, None
+                self.log.error("telemetry stopped", path=str(writer.path), error=writer.error,
+                               detail=str(exc))
         if self.server is not None and clock() < budget_end:
             self.server.serve_once(now)
         if now - self.last_gc_ns > GC_INTERVAL_NS and clock() < budget_end:
@@ -203,12 +210,17 @@ class ControlService:
         sup = self.supervisor
         old, self.last_state = self.last_state, sup.state
         if sup.state == FAULT:
-            self.log.error("fault", reason=sup.fault_reason, previous=STATE_NAMES[old])
+            # on disk first: a log sink that fails must not cost the latch
+            error: OSError | None = None
             if self.state_dir is not None and sup.fault_reason is not None:
                 try:
                     faultlatch.persist(self.state_dir, sup.fault_reason)
                 except OSError as exc:
-                    self.log.error("fault latch not persisted", error=str(exc))
+                    error = exc
+                    self.latch_unsaved = True
+            self.log.error("fault", reason=sup.fault_reason, previous=STATE_NAMES[old])
+            if error is not None:
+                self.log.error("fault latch not persisted", error=str(error))
         else:
             self.log.info("state", state=sup.state_name, previous=STATE_NAMES[old])
 
@@ -243,7 +255,7 @@ class ControlService:
 
     def status(self) -> dict[str, Any]:
         st = self.stats
-        first = st.cycles - STATUS_WINDOW
+        first = max(0, st.cycles - STATUS_WINDOW)  # only the cycles written so far
         theta1 = self.step.theta1
         return {
             "state": self.supervisor.state_name,
@@ -256,19 +268,30 @@ class ControlService:
             "work_us": percentiles(st.work_us(first)),
             "theta1_deg": math.degrees(theta1) if math.isfinite(theta1) else None,
             "torque_nm": self.cycle_work.u_nm,
+            "dry_run": self.dry_run,
             "uptime_s": round((self.clock() - self.started_ns) * 1e-9, 3),
             "period_s": self.config.controller.period_s,
             "pid": os.getpid(),
             "config": self.config.source,
             "control_refused": 0 if self.server is None else self.server.refused,
-            "telemetry": None if self.writer is None else {
-                "path": str(self.writer.path), "rows": self.writer.next_row,
-                "lost": self.writer.lost},
+            "log_dropped": logs.dropped(),
+            "telemetry": self._telemetry_status(),
             "drivers": {role: {"kind": self.config.drivers.spec(role).kind,
-                               **d.counters(), "bad_bytes": d.bad_bytes}
+                               **d.counters(), "bad_bytes": d.bad_bytes,
+                               "warning": d.warning}
                         for role, d in zip(("inclinometer", "encoder", "motor"),
                                            self.drivers.all())},
         }
+
+    def _telemetry_status(self) -> dict[str, Any] | None:
+        """None when no telemetry file is configured; else the file, the rows written, the
+        rows lost, and ``error``: None while writing, the errno name (``"ENOSPC"``) once a
+        write error stopped it."""
+        w = self.writer if self.writer is not None else self.failed_writer
+        if w is None:
+            return None
+        return {"path": str(w.path), "rows": w.next_row, "lost": w.lost_rows(),
+                "error": w.error}
 
 
 def build_service(config: Config, drivers: Drivers, supervisor: Supervisor, clock: Any, *,
@@ -354,23 +377,31 @@ def _run(config: Config, options: Options, stop: StopRequest,
     log = logs.get()
     opened: list[Any] = []
     service: ControlService | None = None
+    supervisor: Supervisor | None = None
     report: rt.RealtimeReport | None = None
     notifier = Notifier.from_environ()
     status = EXIT_FAULT
     marked = False
+    unsaved = False
+    """A latch that should be on disk is not: keep the running marker."""
     try:
         for d in drivers.all():
             d.open()
             opened.append(d)
         drivers.motor.zero()
-        if drivers.motor.fault_reason is not None:
-            raise DriverError(f"the motor cannot be zeroed: {drivers.motor.fault_reason}")
+        if drivers.motor.fault_reason is not None or drivers.motor.zero_failed:
+            raise DriverError(f"the motor cannot be zeroed: "
+                              f"{drivers.motor.fault_reason or 'the write failed'}")
+        state.mkdir(parents=True, exist_ok=True)
+        safefile.check_folder(state)  # another account's folder could hold planted links
         latched = faultlatch.load(state)
         left_behind = faultlatch.mark_running(state)
         marked = True
         if left_behind and latched is None:
             latched = faultlatch.UNCLEAN_END
+            unsaved = True
             faultlatch.persist(state, latched)
+            unsaved = False
         armed = config.safety.arming == "auto"
         supervisor = Supervisor(armed=armed, fault_reason=None if latched is None
                                 else f"latched from an earlier run: {latched}")
@@ -379,7 +410,7 @@ def _run(config: Config, options: Options, stop: StopRequest,
         service = build_service(config, drivers, supervisor, clock, telemetry_path=tpath,
                                 socket_path=runtime / paths.SOCKET_FILE, notifier=notifier,
                                 state_dir=state, end_ns=end_ns, gain=gain, stop=stop,
-                                on_ready=on_ready)
+                                on_ready=on_ready, dry_run=options.dry_run)
         stats = service.stats
         log.info("starting", config=config.source, pid=os.getpid(), runtime_dir=str(runtime),
                  state=supervisor.state_name, fault=supervisor.fault_reason,
@@ -393,22 +424,27 @@ def _run(config: Config, options: Options, stop: StopRequest,
             loop.run(service)
         except Exception as exc:  # a bug outside the guarded cycle and slack
             supervisor.latch(f"internal error: {exc!r}")
+            sup = supervisor
+            unsaved |= not _attempt(log, "fault latch", lambda: faultlatch.persist(
+                state, sup.fault_reason or "internal error"))
             log.error("internal error", error=repr(exc), exc_info=exc)
-            _attempt(log, "fault latch", lambda: faultlatch.persist(
-                state, supervisor.fault_reason or "internal error"))
         status = EXIT_FAULT if supervisor.state == FAULT else EXIT_OK
-        log.info("stopped", cycles=stats.cycles, overruns=stats.overruns,
-                 state=supervisor.state_name, exit_status=status)
-        return status
     finally:
         motor = drivers.motor
         if motor in opened:
-            _attempt(log, "motor zero", motor.zero)
-            if motor.fault_reason is not None:
-                # drivers report a failed write instead of raising: the torque may not be 0
-                log.error("motor not zeroed", reason=motor.fault_reason)
-                _attempt(log, "fault latch", lambda: faultlatch.persist(
-                    state, f"motor not zeroed at stop: {motor.fault_reason}"))
+            before = motor.fault_reason
+            zeroed = _attempt(log, "motor zero", motor.zero)
+            # drivers report a failed write instead of raising: the torque may not be 0. A
+            # fault they already had (a lost heartbeat) is not a failed zero; one that came
+            # with the zero is, for a driver whose own zero() does not set zero_failed
+            if not zeroed or motor.zero_failed or (before is None and motor.fault_reason):
+                earlier = supervisor.fault_reason if supervisor is not None else None
+                why = motor.fault_reason or "the write failed"
+                reason = (f"motor not zeroed at stop: {why}" if earlier is None
+                          else f"{earlier}; then the motor was not zeroed at stop: {why}")
+                unsaved |= not _attempt(log, "fault latch",
+                                        lambda: faultlatch.persist(state, reason))
+                log.error("motor not zeroed", reason=why)
                 status = EXIT_FAULT
         if report is not None:
             _attempt(log, "realtime release", lambda: rt.release(report))
@@ -417,12 +453,19 @@ def _run(config: Config, options: Options, stop: StopRequest,
         for d in reversed(opened):
             _attempt(log, f"{d.role} close", d.close)
         if service is not None:
+            unsaved |= service.latch_unsaved
             for w in (service.writer, service.failed_writer):
                 if w is not None:
                     _attempt(log, "telemetry close", w.close)
         if service is not None and service.server is not None:
             _attempt(log, "control socket close", service.server.close)
         _attempt(log, "notify close", notifier.close)
-        if marked:  # the exit path ran: the next start need not assume the worst
+        if marked and not unsaved:  # the exit path ran: the next start need not assume the worst
             _attempt(log, "running marker", lambda: faultlatch.clear_running(state))
+        elif marked:
+            log.error("running marker kept: a latched fault is not on disk")
         _attempt(log, "pid file release", pidfile.release)
+    if service is not None:
+        log.info("stopped", cycles=service.stats.cycles, overruns=service.stats.overruns,
+                 state=service.supervisor.state_name, exit_status=status)
+    return status

@@ -371,3 +371,30 @@ def test_a_silent_sensor_faults_even_while_disarmed(tmp_path: Path) -> None:
     h.cycles(10)
     assert h.supervisor.state_name == "fault"
     assert "inclinometer silent" in (h.supervisor.fault_reason or "")
+
+
+def test_status_percentiles_cover_only_the_cycles_run(tmp_path: Path) -> None:
+    """Ten cycles into a run, the window is those ten, not 4086 unwritten zeros beside them."""
+    h = Harness(tmp_path)
+    for k in range(1, 11):
+        h.stats.record(k * 10_000, k * 100_000)  # 10…100 µs late, 100…1000 µs of work
+    status = h.service.status()
+    assert status["wake_latency_us"] == {"p50": 55.0, "p99": 99.1, "max": 100.0}
+    assert status["work_us"]["p50"] == 550.0 and status["work_us"]["max"] == 1000.0
+
+
+def test_a_disk_full_telemetry_says_stopped_with_the_errno_and_counts_lost_rows(
+        tmp_path: Path) -> None:
+    h = Harness(tmp_path)
+    assert h.service.status()["telemetry"]["error"] is None
+    h.cycles(5)
+    h.writer.flush()
+    h.writer._file.close()
+    h.writer._file = open("/dev/full", "w", buffering=1)  # noqa: SIM115 - every write: ENOSPC
+    h.cycles(20)
+    assert h.running and h.supervisor.state_name == "running"
+    t = h.service.status()["telemetry"]
+    assert t["error"] == "ENOSPC" and t["path"].endswith("telemetry.csv")
+    assert t["rows"] + t["lost"] == 25 and t["lost"] >= 20
+    h.cycles(10)
+    assert h.service.status()["telemetry"]["lost"] == t["lost"] + 10

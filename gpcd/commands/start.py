@@ -6,10 +6,13 @@ import argparse
 import os
 import sys
 
-from gpcd import daemon, logs, paths
+from gpcd import daemon, logs, paths, safefile
 from gpcd.cli import RuntimeFailure, add_common, config_of, positive_float
 from gpcd.config import Config
 from gpcd.pidfile import AlreadyRunning
+
+LOG_FILE = "gpcd.log"
+"""The detached daemon's log, in the runtime directory."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -30,6 +33,7 @@ def main(args: argparse.Namespace) -> int:
     if args.detach:
         daemon.validate(config)  # bad input is exit 2 here, not an error from the child
         return _detach(config, options)
+    logs.journal_streams()  # under journald every line, a library's too, gets its priority
     logs.configure()
     try:
         return daemon.run(config, options)
@@ -38,9 +42,19 @@ def main(args: argparse.Namespace) -> int:
 
 
 def _detach(config: Config, options: daemon.Options) -> int:
-    """Double-fork; the parent returns once the child's loop runs, or with its error."""
+    """Double-fork; the parent returns once the child's loop runs, or with its error.
+
+    The child's stdin is /dev/null; its events, as JSON lines, and anything it prints go to
+    ``gpcd.log`` in the runtime directory, opened here (never through a link, never another
+    user's file) and rotated to ``gpcd.log.1`` past :data:`logs.DETACHED_LOG_MAX_BYTES`."""
+    runtime = paths.runtime_dir(config.runtime)
+    runtime.mkdir(parents=True, exist_ok=True)
+    safefile.check_folder(runtime)
+    log_path = runtime / LOG_FILE
+    log_fd = safefile.open_or_create(log_path, os.O_WRONLY | os.O_APPEND, 0o640)
     read_fd, write_fd = os.pipe()
     if os.fork() > 0:
+        os.close(log_fd)
         os.close(write_fd)
         with os.fdopen(read_fd, "rb") as pipe:
             message = pipe.read().decode(errors="replace").strip()
@@ -52,14 +66,11 @@ def _detach(config: Config, options: daemon.Options) -> int:
     os.setsid()
     if os.fork() > 0:
         os._exit(0)
-    # stdin from /dev/null; the events, as JSON lines, to gpcd.log in the runtime directory
-    runtime = paths.runtime_dir(config.runtime)
-    runtime.mkdir(parents=True, exist_ok=True)
     os.dup2(os.open(os.devnull, os.O_RDONLY), 0)
-    log_fd = os.open(runtime / "gpcd.log", os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o640)
     os.dup2(log_fd, 1)
     os.dup2(log_fd, 2)
-    logs.configure(sys.stdout, json_lines=True)
+    os.close(log_fd)
+    logs.configure(sys.stdout, json_lines=True, rotate=log_path)
 
     ready_fd = [write_fd]
 

@@ -1,0 +1,134 @@
+"""The daemon's exit path in-process (``daemon.run`` on the sim drivers, a fake motor): the exit
+status and the fault latch when the motor faults or cannot be zeroed, and the running marker
+kept when a latch could not be written."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+from test_daemon_service import Harness
+
+from drivers.base import DriverContext
+from drivers.registry import Drivers, build_all
+from gpcd import daemon, faultlatch, logs
+from gpcd.config import Config, from_mapping
+from gpcd.paths import RUNNING_FILE
+from sim.drivers import SimMotor
+
+
+def make_config(tmp: Path, **sections: Any) -> Config:
+    data: dict[str, Any] = {
+        "runtime": {"runtime_dir": str(tmp / "run"), "state_dir": str(tmp / "state"),
+                    "realtime": {"enabled": False}},
+        "sim": {"initial_tilt_deg": 1.0},
+    }
+    data.update(sections)
+    return from_mapping(data, "<test>")
+
+
+class FlakyMotor(SimMotor):
+    """A sim motor that loses its drive after ``fault_after`` writes (a sticky fault, as a lost
+    heartbeat is); ``zero_mode`` says what a zero after that does: "ok" (written and applied),
+    "flag" (the write failed, the driver says so in zero_failed), "reason" (the write failed
+    and the driver only sets fault_reason, as one that overrides zero() does)."""
+
+    def __init__(self, inner: SimMotor, fault_after: int, zero_mode: str) -> None:
+        super().__init__(inner.rig)
+        self.fault_after = fault_after
+        self.zero_mode = zero_mode
+        self.zeros = 0
+
+    def write(self, torque_nm: float) -> None:
+        super().write(torque_nm)
+        if self.writes > self.fault_after and self.zero_mode != "reason":
+            self.fault_reason = self.fault_reason or "motor heartbeat lost"
+
+    def zero(self) -> None:
+        self.zeros += 1
+        if self.zeros == 1 or self.zero_mode == "ok":
+            super().zero()
+        elif self.zero_mode == "flag":
+            self.zero_failed = True
+        else:
+            self.fault_reason = self.fault_reason or "motor /dev/dac lost: Input/output error"
+
+
+@pytest.fixture
+def motor_swap(monkeypatch: pytest.MonkeyPatch) -> Any:
+    def install(fault_after: int, zero_mode: str) -> list[FlakyMotor]:
+        made: list[FlakyMotor] = []
+
+        def build(ctx: DriverContext) -> Drivers:
+            d = build_all(ctx)
+            made.append(FlakyMotor(d.motor, fault_after, zero_mode))  # type: ignore[arg-type]
+            return Drivers(d.inclinometer, d.encoder, made[-1])
+
+        monkeypatch.setattr(daemon, "build_all", build)
+        return made
+
+    logs.configure(open("/dev/null", "w"), json_lines=True)  # noqa: SIM115
+    return install
+
+
+def test_a_sticky_motor_fault_keeps_its_reason_when_the_zero_was_applied(
+        tmp_path: Path, motor_swap: Any) -> None:
+    """A lost heartbeat is the fault; the zero at stop was written, so the latch keeps the
+    heartbeat's reason, not "motor not zeroed"."""
+    motor_swap(20, "ok")
+    status = daemon.run(make_config(tmp_path), daemon.Options(duration_s=0.4))
+    assert status == 3
+    assert faultlatch.load(tmp_path / "state") == "motor heartbeat lost"
+
+
+@pytest.mark.parametrize("mode", ["flag", "reason"])
+def test_a_motor_that_cannot_be_zeroed_at_stop_exits_3(tmp_path: Path, motor_swap: Any,
+                                                       mode: str) -> None:
+    """No fault while running, then the zero at stop fails: exit 3, latched as such."""
+    motor_swap(10**9, mode)
+    status = daemon.run(make_config(tmp_path), daemon.Options(duration_s=0.3))
+    assert status == 3
+    assert "motor not zeroed at stop" in (faultlatch.load(tmp_path / "state") or "")
+
+
+def test_a_failed_zero_after_a_fault_keeps_the_first_reason_too(tmp_path: Path,
+                                                                motor_swap: Any) -> None:
+    motor_swap(20, "flag")
+    assert daemon.run(make_config(tmp_path), daemon.Options(duration_s=0.4)) == 3
+    reason = faultlatch.load(tmp_path / "state") or ""
+    assert reason.startswith("motor heartbeat lost") and "not zeroed at stop" in reason
+
+
+def test_a_latch_that_cannot_be_written_keeps_the_running_marker(tmp_path: Path,
+                                                                 motor_swap: Any) -> None:
+    """The state folder refuses the latch (its temp file's name is taken by a folder): the
+    marker stays, so the next start latches the unclean end instead of coming up armed."""
+    state = tmp_path / "state"
+    (state / "fault.tmp").mkdir(parents=True)
+    (state / "fault.tmp" / "x").write_text("")
+    motor_swap(20, "ok")
+    assert daemon.run(make_config(tmp_path), daemon.Options(duration_s=0.4)) == 3
+    assert not (state / "fault.json").exists()
+    assert (state / RUNNING_FILE).exists()
+
+
+def test_a_clean_run_removes_the_marker(tmp_path: Path, motor_swap: Any) -> None:
+    motor_swap(10**9, "ok")
+    assert daemon.run(make_config(tmp_path), daemon.Options(duration_s=0.3)) == 0
+    assert not (tmp_path / "state" / RUNNING_FILE).exists()
+    assert faultlatch.load(tmp_path / "state") is None
+
+
+def test_status_says_dry_run_and_each_drivers_warning(tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    h = Harness(tmp_path)
+    h.cycles(3)
+    status = h.service.handle({"cmd": "status"})
+    assert status["dry_run"] is False
+    assert {d["warning"] for d in status["drivers"].values()} == {None}
+    monkeypatch.setattr(type(h.drivers.encoder), "warning",
+                        property(lambda self: "CAN bus can0 is error-passive"))
+    status = json.loads(json.dumps(h.service.handle({"cmd": "status"})))
+    assert status["drivers"]["encoder"]["warning"] == "CAN bus can0 is error-passive"
