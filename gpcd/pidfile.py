@@ -58,8 +58,10 @@ class PidFile:
 
 
 def read_pid(path: Path) -> int | None:
+    """The pid in ``path``; never read through a link (another user's daemon's file is fine:
+    it is only parsed as a number)."""
     try:
-        fd = safefile.open_existing(path)
+        fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC | os.O_NOFOLLOW)
     except OSError:
         return None
     try:
