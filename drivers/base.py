@@ -119,15 +119,16 @@ class MotorOutput(Driver):
     def write(self, torque_nm: float) -> None:
         """Command ``torque_nm``; the driver applies ``motor.sign`` and its own scaling."""
 
-    zero_failed: bool = False
-    """True when the last :meth:`zero` could not be written, so the torque may not be 0. Unlike
-    the sticky :attr:`fault_reason` (a lost heartbeat, say), it speaks of that write alone."""
-
     def zero(self) -> None:
-        """Command zero torque: every exit path calls this. A write that raises, or that sets
-        :attr:`fault_reason` where there was none, sets :attr:`zero_failed`; a driver that knows
-        better (a fault already set, then a failing write) overrides this and says so."""
-        before = self.fault_reason
-        self.zero_failed = True
+        """Command zero torque: every exit path calls this."""
         self.write(0.0)
-        self.zero_failed = before is None and self.fault_reason is not None
+
+    @property
+    def zero_failed(self) -> bool:
+        """The last :meth:`zero` may not have reached the device, so the torque may not be 0.
+
+        Drivers report a failed write as their :attr:`fault_reason`; without finer knowledge
+        any fault may be one. A driver whose faults can also be something else (a CAN drive's
+        lost heartbeat, after which the zero still went out) overrides this with what it knows.
+        """
+        return self.fault_reason is not None

@@ -432,12 +432,11 @@ def _run(config: Config, options: Options, stop: StopRequest,
     finally:
         motor = drivers.motor
         if motor in opened:
-            before = motor.fault_reason
             zeroed = _attempt(log, "motor zero", motor.zero)
             # drivers report a failed write instead of raising: the torque may not be 0. A
-            # fault they already had (a lost heartbeat) is not a failed zero; one that came
-            # with the zero is, for a driver whose own zero() does not set zero_failed
-            if not zeroed or motor.zero_failed or (before is None and motor.fault_reason):
+            # driver that knows its sticky fault (a lost heartbeat) spared the zero says so
+            # through zero_failed, and the latch keeps that fault's reason alone
+            if not zeroed or motor.zero_failed:
                 earlier = supervisor.fault_reason if supervisor is not None else None
                 why = motor.fault_reason or "the write failed"
                 reason = (f"motor not zeroed at stop: {why}" if earlier is None

@@ -68,6 +68,8 @@ class PrefixedStream(io.TextIOBase):
         self.inner = inner
         self.priority = priority
         self._partial = ""
+        self._midline = False
+        """A flush sent the start of the current line, prefix included: its rest gets none."""
 
     def writable(self) -> bool:
         return True
@@ -83,10 +85,23 @@ class PrefixedStream(io.TextIOBase):
         cut = text.rfind("\n") + 1
         self._partial = text[cut:]
         if cut:
-            _deliver(self.inner, _prefixed(text[:cut], self.priority))
+            head, rest = text[:cut], ""
+            if self._midline:
+                end = head.index("\n") + 1
+                head, rest = head[:end], head[end:]
+                _deliver(self.inner, head)
+                head, self._midline = rest, False
+            if head:
+                _deliver(self.inner, _prefixed(head, self.priority))
         return len(s)
 
     def flush(self) -> None:
+        """Send what is buffered, a line's start included (journald joins it with its rest)."""
+        if self._partial:
+            text, self._partial = self._partial, ""
+            _deliver(self.inner, text if self._midline else _prefixed(text, self.priority))
+            self._midline = True
+            return
         try:
             self.inner.flush()
         except (OSError, ValueError):

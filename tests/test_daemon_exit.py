@@ -31,15 +31,16 @@ def make_config(tmp: Path, **sections: Any) -> Config:
 
 class FlakyMotor(SimMotor):
     """A sim motor that loses its drive after ``fault_after`` writes (a sticky fault, as a lost
-    heartbeat is); ``zero_mode`` says what a zero after that does: "ok" (written and applied),
-    "flag" (the write failed, the driver says so in zero_failed), "reason" (the write failed
-    and the driver only sets fault_reason, as one that overrides zero() does)."""
+    heartbeat is) and knows, as the CAN motor does, whether a zero went out. ``zero_mode`` says
+    what a zero after the first does: "ok" (written), "flag" (the write failed: zero_failed),
+    "reason" (the write failed and set fault_reason, the base class's default zero_failed)."""
 
     def __init__(self, inner: SimMotor, fault_after: int, zero_mode: str) -> None:
         super().__init__(inner.rig)
         self.fault_after = fault_after
         self.zero_mode = zero_mode
         self.zeros = 0
+        self.unsent_zero = False
 
     def write(self, torque_nm: float) -> None:
         super().write(torque_nm)
@@ -51,9 +52,15 @@ class FlakyMotor(SimMotor):
         if self.zeros == 1 or self.zero_mode == "ok":
             super().zero()
         elif self.zero_mode == "flag":
-            self.zero_failed = True
+            self.unsent_zero = True
         else:
             self.fault_reason = self.fault_reason or "motor /dev/dac lost: Input/output error"
+
+    @property
+    def zero_failed(self) -> bool:
+        if self.zero_mode == "reason":
+            return super().zero_failed
+        return self.unsent_zero
 
 
 @pytest.fixture

@@ -124,3 +124,17 @@ def test_the_detached_log_rotates(tmp_path: Path) -> None:
     assert last[-1] == "from a library" and json.loads(last[-2])["n"] == 59
     first_new = json.loads(last[0])["n"]
     assert json.loads(older.read_text().splitlines()[-1])["n"] == first_new - 1
+
+
+def test_a_line_flushed_in_pieces_is_prefixed_once() -> None:
+    import io
+
+    inner = io.StringIO()
+    stream = logs.PrefixedStream(inner, 3)  # type: ignore[arg-type]
+    stream.write("progress: ")
+    stream.flush()
+    stream.write("50%")
+    stream.flush()
+    stream.write(" done\nnext\n")
+    stream.write("tail")
+    assert inner.getvalue() == "<3>progress: 50% done\n<3>next\n"
