@@ -162,3 +162,19 @@ def test_start_detach_refuses_a_linked_log(
     assert "symbolic link" in r.stderr and "gpcd.log" in r.stderr
     assert unchanged(victim)
     assert json.loads(victim.read_text())["reason"] == "secret of another file"
+
+
+@needs_root
+def test_start_refuses_another_users_state_folder_as_root(tmp_path: Path) -> None:
+    cfg = tmp_path / "gpcd.yaml"
+    cfg.write_text(yaml.safe_dump({
+        "runtime": {"runtime_dir": str(tmp_path / "run"), "state_dir": str(tmp_path / "state"),
+                    "realtime": {"enabled": False}},
+        "sim": {"initial_tilt_deg": 0.0}}))
+    (tmp_path / "state").mkdir()
+    os.chown(tmp_path / "state", OTHER_UID, OTHER_UID)
+    r = subprocess.run([*GPCD, "start", "--config", str(cfg), "--duration", "0.2"],
+                       capture_output=True, text=True, timeout=20)
+    assert r.returncode == 1 and r.stderr.count("\n") == 1, r.stderr
+    assert f"uid {OTHER_UID}" in r.stderr and "state" in r.stderr
+    assert not (tmp_path / "state" / RUNNING_FILE).exists()
