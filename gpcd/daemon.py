@@ -303,7 +303,7 @@ def build_service(config: Config, drivers: Drivers, supervisor: Supervisor, cloc
                          with_truth=getattr(drivers.inclinometer, "truth", None) is not None)
     t = config.runtime.telemetry
     writer = None if telemetry_path is None else CsvWriter(
-        telemetry_path, ring, max_bytes=t.max_bytes, keep=t.keep)
+        telemetry_path, ring, max_bytes=t.max_bytes, keep=t.keep, guarded=True)
     stats = LoopStats(round(config.controller.period_s * 1e9))
     service = ControlService(config, drivers, supervisor, clock, writer=writer, ring=ring,
                              server=None, notifier=notifier, state_dir=state_dir, stats=stats,

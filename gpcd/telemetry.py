@@ -88,16 +88,21 @@ class CsvWriter:
     :data:`ROTATE_OPS` renames on it, so a long shift is spread over several slack slices while
     the rows keep going to the current file (which then outgrows ``max_bytes`` by what those
     slices bring); an unbounded drain finishes it. A shift cut short by the exit leaves a gap
-    in the numbers, which keeps the order: the next shift stops at the gap. Files are never
-    opened through a link, and a link or hard link in the way is replaced, not written through.
+    in the numbers, which keeps the order: the next shift stops at the gap. ``guarded``, files
+    are never opened through a link, and a link or hard link in the way is replaced, not
+    written through.
 
     After a write error (:meth:`fail`) :attr:`error` holds its errno name, and
     :meth:`lost_rows` counts every row not known to be on disk.
     """
 
     def __init__(self, path: str | Path, ring: TelemetryRing, *, max_bytes: int = 0,
-                 keep: int = 0) -> None:
+                 keep: int = 0, guarded: bool = False) -> None:
         self.path = Path(path)
+        self.guarded = guarded
+        """The folder may be another account's (the daemon's telemetry): open every file
+        through :mod:`gpcd.safefile`. Unguarded, ``path`` is the user's choice, a link to
+        ``/dev/stdout`` say, and is opened as given."""
         self.ring = ring
         self.max_bytes = max_bytes
         self.keep = keep
@@ -149,8 +154,11 @@ class CsvWriter:
         return g
 
     def _open(self) -> TextIO:
-        fd = safefile.recreate(self.path, 0o644)
-        f = os.fdopen(fd, "w", encoding="ascii", buffering=1 << 16)
+        if self.guarded:
+            f = os.fdopen(safefile.recreate(self.path, 0o644), "w", encoding="ascii",
+                          buffering=1 << 16)
+        else:
+            f = open(self.path, "w", encoding="ascii", buffering=1 << 16)  # noqa: SIM115
         f.write(self.header)
         self._size = len(self.header)
         return f

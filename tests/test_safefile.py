@@ -108,7 +108,7 @@ def test_another_users_latch_is_a_latch_and_leaks_nothing(tmp_path: Path) -> Non
 def test_a_dangling_telemetry_link_is_not_created_through(tmp_path: Path, keep: int) -> None:
     path = tmp_path / "t.csv"
     path.symlink_to(tmp_path / "elsewhere.csv")
-    w = CsvWriter(path, TelemetryRing(8, with_truth=False), keep=keep)
+    w = CsvWriter(path, TelemetryRing(8, with_truth=False), keep=keep, guarded=True)
     w.close()
     assert not (tmp_path / "elsewhere.csv").exists()
     assert not path.is_symlink() and path.read_text().startswith("cycle,")
@@ -117,7 +117,7 @@ def test_a_dangling_telemetry_link_is_not_created_through(tmp_path: Path, keep: 
 def test_a_telemetry_link_with_keep_0_is_not_truncated(tmp_path: Path, victim: Path) -> None:
     path = tmp_path / "t.csv"
     path.symlink_to(victim)
-    CsvWriter(path, TelemetryRing(8, with_truth=False), keep=0).close()
+    CsvWriter(path, TelemetryRing(8, with_truth=False), keep=0, guarded=True).close()
     assert unchanged(victim)
 
 
@@ -125,7 +125,7 @@ def test_a_telemetry_hard_link_with_keep_0_is_not_truncated(tmp_path: Path,
                                                              victim: Path) -> None:
     path = tmp_path / "t.csv"
     os.link(victim, path)
-    CsvWriter(path, TelemetryRing(8, with_truth=False), keep=0).close()
+    CsvWriter(path, TelemetryRing(8, with_truth=False), keep=0, guarded=True).close()
     assert unchanged(victim)
 
 
@@ -134,7 +134,7 @@ def test_rotation_over_a_linked_generation_renames_the_link_only(tmp_path: Path,
     path = tmp_path / "t.csv"
     path.write_text("cycle\n1\n")
     path.with_name("t.csv.1").symlink_to(victim)
-    CsvWriter(path, TelemetryRing(8, with_truth=False), keep=3).close()
+    CsvWriter(path, TelemetryRing(8, with_truth=False), keep=3, guarded=True).close()
     assert unchanged(victim) and path.with_name("t.csv.2").is_symlink()
 
 
@@ -178,3 +178,27 @@ def test_start_refuses_another_users_state_folder_as_root(tmp_path: Path) -> Non
     assert r.returncode == 1 and r.stderr.count("\n") == 1, r.stderr
     assert f"uid {OTHER_UID}" in r.stderr and "state" in r.stderr
     assert not (tmp_path / "state" / RUNNING_FILE).exists()
+
+
+def test_the_daemons_telemetry_is_guarded_a_users_output_is_not(tmp_path: Path,
+                                                                 victim: Path) -> None:
+    """The daemon's telemetry link (keep: 0) is replaced, the file it pointed at untouched;
+    an unguarded writer (``simulate --out`` to a link such as /dev/stdout) writes through."""
+    from gpcd import daemon, logs
+    from gpcd.config import from_mapping
+
+    link = tmp_path / "telemetry.csv"
+    link.symlink_to(victim)
+    cfg = from_mapping({
+        "runtime": {"runtime_dir": str(tmp_path / "run"), "state_dir": str(tmp_path / "state"),
+                    "realtime": {"enabled": False},
+                    "telemetry": {"path": str(link), "keep": 0}},
+        "sim": {"initial_tilt_deg": 0.0}}, "<test>")
+    logs.configure(open(os.devnull, "w"), json_lines=True)  # noqa: SIM115
+    assert daemon.run(cfg, daemon.Options(duration_s=0.2)) == 0
+    assert unchanged(victim) and not link.is_symlink()
+    assert link.read_text().startswith("cycle,")
+    out = tmp_path / "out.csv"
+    out.symlink_to(tmp_path / "target.csv")
+    CsvWriter(out, TelemetryRing(8, with_truth=False)).close()
+    assert (tmp_path / "target.csv").read_text().startswith("cycle,")
