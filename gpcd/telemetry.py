@@ -73,7 +73,7 @@ class TelemetryRing:
             for j, v in enumerate(values)) + "\n"
 
 
-ROTATE_OPS = 8
+ROTATE_OPS = 4
 """Renames one bounded :meth:`CsvWriter.drain` may spend on a rotation (~10 µs each)."""
 
 
