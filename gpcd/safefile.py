@@ -61,10 +61,16 @@ def recreate(path: Path, mode: int = 0o644) -> int:
 def open_or_create(path: Path, flags: int, mode: int = 0o644) -> int:
     """Open ``path`` with ``flags``, creating it exclusively when absent; an existing one must be
     a regular file of ours (for a file whose identity matters, as a pid file's lock does)."""
-    try:
-        return _open(path, flags | os.O_CREAT | os.O_EXCL, mode)
-    except FileExistsError:
-        return open_existing(path, flags)
+    for _ in range(3):  # it may vanish (a daemon ending) between the two opens: try again
+        try:
+            return _open(path, flags | os.O_CREAT | os.O_EXCL, mode)
+        except FileExistsError:
+            pass
+        try:
+            return open_existing(path, flags)
+        except FileNotFoundError:
+            continue
+    return open_existing(path, flags)
 
 
 def check_folder(folder: Path) -> None:
