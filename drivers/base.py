@@ -60,6 +60,12 @@ class Driver(ABC):
     bad_bytes: int = 0
     """Bytes or messages received and rejected (bad checksum, garbage, wrong length)."""
 
+    @property
+    def warning(self) -> str | None:
+        """A condition worth an operator's eye that is not (yet) a fault, while it lasts (a CAN
+        bus gone error-passive); shown by ``gpcd status``."""
+        return None
+
     @classmethod
     @abstractmethod
     def from_options(cls, options: Section, ctx: DriverContext) -> Driver:
