@@ -1,7 +1,12 @@
-"""The ``gpcd`` command line: one module per command under :mod:`gpcd.commands`.
+"""The ``gpcd`` command line: one module per command under :mod:`gpcd.commands`, loaded lazily.
+
+Only the dispatched command's module is imported, so a control command (``status``, ``stop``,
+``zero`` in systemd's ``ExecStopPost=``) does not pay for numpy and scipy; ``--help`` lists every
+command from :data:`COMMANDS` without importing any of them.
 
 Exit statuses (DESIGN.md): 0 success; 1 a runtime failure; 2 bad input, as one line naming the
-file, the key and the reason; 3 the daemon ended after a safety fault.
+file, the key and the reason; 3 the daemon ended after a safety fault. Every one-line error is
+printed here, once, as ``gpcd COMMAND: error: MESSAGE``.
 """
 
 from __future__ import annotations
@@ -17,13 +22,30 @@ from typing import Any, NoReturn
 from drivers.base import DriverError
 from gpcd.config import Config, load
 from gpcd.configreader import ConfigError
-from gpcd.gpc import UnstableGainError
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_FAULT = 0, 1, 2, 3
 
-COMMANDS = ("gain", "simulate", "plot", "start", "control", "zero", "bench", "emulate",
-            "calibrate", "sweep", "probe", "jog")
-"""Modules of :mod:`gpcd.commands`, each with ``register(subparsers)``."""
+COMMANDS: dict[str, tuple[str, str]] = {
+    "gain": ("gain", "print the GPC gain K of eq (13)"),
+    "simulate": ("simulate", "simulate the closed loop on the nonlinear plant"),
+    "plot": ("plot", "plot telemetry CSVs as the paper's Fig. 7 / 8"),
+    "start": ("start", "run the control daemon (foreground unless --detach)"),
+    "status": ("control", "the daemon's state, timing and sensors"),
+    "stop": ("control", "stop the daemon safely; returns once it has exited"),
+    "arm": ("control", "disarmed -> idle: the controller engages near upright"),
+    "reset": ("control", "clear a latched fault (the daemon returns to disarmed)"),
+    "zero": ("zero", "write zero torque to the configured motor (no daemon)"),
+    "bench": ("bench", "measure whether this computer holds the control rate"),
+    "emulate": ("emulate", "emulate a rig (pty inclinometer, counter, IIO DAC) for the real "
+                "drivers"),
+    "calibrate": ("calibrate", "estimate the inclinometer bias from the wheel's drift"),
+    "sweep": ("sweep", "robustness map over two parameters"),
+    "probe": ("probe", "read the sensors live; the motor is not touched"),
+    "jog": ("jog", "a small torque pulse, pendulum held, to check the encoder and motor signs"),
+    "config": ("config", "list the packaged configs, print one (a start for your own)"),
+}
+"""Command → (its module of :mod:`gpcd.commands`, whose ``register(subparsers)`` adds it with
+its arguments; the one-line help ``gpcd --help`` shows)."""
 
 
 class UsageError(Exception):
@@ -36,7 +58,32 @@ class RuntimeFailure(Exception):
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> NoReturn:
-        raise UsageError(f"{self.prog}: {message}")
+        raise UsageError(message)
+
+
+class _Version(argparse.Action):
+    """``--version``: ``gpcd <version>`` from the installed distribution's metadata."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str, **kwargs: Any) -> None:
+        super().__init__(option_strings, dest, nargs=0, help="print gpcd's version and exit")
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace,
+                 values: Any, option_string: str | None = None) -> NoReturn:
+        sys.stdout.write(f"gpcd {version()}\n")
+        parser.exit()
+
+
+def version() -> str:
+    """The installed ``gpcd`` distribution's version (``gpcd.__version__`` when not installed)."""
+    from importlib.metadata import PackageNotFoundError
+    from importlib.metadata import version as dist_version
+
+    try:
+        return dist_version("gpcd")
+    except PackageNotFoundError:
+        from gpcd import __version__
+
+        return __version__
 
 
 def add_common(parser: argparse.ArgumentParser, *, json_flag: bool = True) -> None:
@@ -65,36 +112,93 @@ def positive_float(text: str) -> float:
     return value
 
 
-def build_parser() -> argparse.ArgumentParser:
+def command_of(argv: Sequence[str]) -> str | None:
+    """The command ``argv`` names: its first word not an option, if it is one of
+    :data:`COMMANDS` (``gpcd`` itself has only options without values)."""
+    for word in argv:
+        if word == "--":
+            return None
+        if not word.startswith("-"):
+            return word if word in COMMANDS else None
+    return None
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser, with ``command``'s module registered in full and every other command as a
+    stub carrying only its help line (so ``--help`` lists all without importing them)."""
     parser = _Parser(prog="gpcd", description="GPC controller daemon for an inertia-wheel "
                      "inverted pendulum (Chemori & Touati 2013).")
+    parser.add_argument("--version", action=_Version)
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for name in COMMANDS:
-        importlib.import_module(f"gpcd.commands.{name}").register(sub)
+    module = COMMANDS[command][0] if command is not None else None
+    for name, (owner, help_text) in COMMANDS.items():
+        if owner != module:
+            sub.add_parser(name, help=help_text)
+        elif name == command:
+            importlib.import_module(f"gpcd.commands.{owner}").register(sub)
     return parser
 
 
+def _message(exc: BaseException, prog: str) -> str:
+    """The exception's text without a prefix of its own (``gpcd sweep: ``, ``gpcd: ``), as one
+    line: the prefix is added once, by :func:`main`."""
+    text = " ".join(str(exc).split("\n"))
+    for prefix in (f"{prog}: ", "gpcd: ", f"{prog.removeprefix('gpcd ')}: ", "error: "):
+        text = text.removeprefix(prefix)
+    return text
+
+
+def _numerical_failure(exc: BaseException) -> bool:
+    """An overflow or a singular matrix in the numerics a config drives (exit 2, not a trace)."""
+    if isinstance(exc, ArithmeticError):
+        return True
+    numpy = sys.modules.get("numpy")
+    return numpy is not None and isinstance(exc, numpy.linalg.LinAlgError)
+
+
+def _unstable_gain(exc: BaseException) -> bool:
+    gpc = sys.modules.get("gpcd.gpc")  # not loaded: the exception cannot be one of its
+    return gpc is not None and isinstance(exc, gpc.UnstableGainError)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    words = list(sys.argv[1:] if argv is None else argv)
+    command = command_of(words)
+    prog = "gpcd" if command is None else f"gpcd {command}"
+
+    def error(exc: BaseException, status: int) -> int:
+        print(f"{prog}: error: {_message(exc, prog)}", file=sys.stderr)
+        return status
+
+    args = None
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser(command).parse_args(words)
         status: int = args.func(args)
         return status
-    except (UsageError, ConfigError, UnstableGainError) as exc:
-        print(f"gpcd: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+    except (UsageError, ConfigError) as exc:
+        return error(exc, EXIT_USAGE)
     except (RuntimeFailure, DriverError) as exc:
-        print(f"gpcd: {exc}", file=sys.stderr)
-        return EXIT_FAILURE
-    except OSError as exc:  # a state or runtime folder that cannot be written, say
-        print(f"gpcd: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
-        return EXIT_FAILURE
-    except KeyboardInterrupt:
-        return 130
+        return error(exc, EXIT_FAILURE)
     except BrokenPipeError:
-        # The reader went away (``gpcd status | head``): not an error of ours.
+        # The reader went away (``gpcd probe | head -1``): not an error of ours; no message,
+        # and stdout to /dev/null so the interpreter's last flush does not complain.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_FAILURE
+    except OSError as exc:  # a state or runtime folder that cannot be written, say
+        text = f"{exc.strerror or exc}: {exc.filename or ''}".rstrip(": ")
+        return error(RuntimeFailure(text), EXIT_FAILURE)
+    except KeyboardInterrupt:
+        return 130
+    except Exception as exc:
+        if _unstable_gain(exc):
+            return error(exc, EXIT_USAGE)
+        if _numerical_failure(exc):
+            source = getattr(args, "config", None) or "the packaged config"
+            return error(ConfigError(str(source), "", "its values overflow the numerics "
+                                     f"({_message(exc, prog)}); bring them nearer the "
+                                     "rig's"), EXIT_USAGE)
+        raise
 
 
 def run() -> NoReturn:

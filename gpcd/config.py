@@ -299,10 +299,13 @@ def _safety(s: Section, default_arming: str) -> SafetyConfig:
 
 
 def _driver(s: Section, role: str) -> DriverSpec:
-    from drivers.registry import known_kinds
+    from drivers.registry import BUILTIN, known_kinds
 
-    kinds = known_kinds(role)
-    kind = s.choice("kind", "sim", kinds)
+    # A built-in kind is taken without listing the installed plug-ins (an entry-point scan of
+    # every distribution: tens of ms on each control command's start).
+    kind = s.string("kind", "sim")
+    if kind not in BUILTIN[role]:
+        kind = s.choice("kind", "sim", known_kinds(role))
     options = {k: v for k, v in s.data.items() if k != "kind"}
     return DriverSpec(kind, MappingProxyType(options), s.prefix)
 

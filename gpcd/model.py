@@ -9,10 +9,12 @@ is where the errata of eq (2) come from (DESIGN.md): the third state is the whee
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import numpy as np
-from scipy.linalg import expm
+if TYPE_CHECKING:  # numpy and scipy load with the first model built, not with the config
+    import numpy as np
 
 
 @dataclass(frozen=True)
@@ -40,11 +42,13 @@ class PlantParams:
     @property
     def unstable_pole(self) -> float:
         """√(m̄l g / I) [rad/s], the open-loop unstable pole of eq (2)."""
-        return float(np.sqrt(self.ml * self.g / self.inertia))
+        return math.sqrt(self.ml * self.g / self.inertia)
 
 
 def continuous_model(p: PlantParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq (2), corrected: A_c (3×3), B_c (3×1), C_c (1×3) for x_c = [θ1, θ̇1, θ̇2], u = C2 [N m]."""
+    import numpy as np
+
     inertia = p.inertia
     a = p.ml * p.g / inertia
     a_c = np.array([[0.0, 1.0, 0.0], [a, 0.0, 0.0], [-a, 0.0, 0.0]])
@@ -59,6 +63,9 @@ def discretize(a_c: np.ndarray, b_c: np.ndarray, period_s: float) -> tuple[np.nd
     Both come from one exponential of the block matrix [[A_c, B_c], [0, 0]] T (Van Loan), which
     is exact for singular A_c, as here.
     """
+    import numpy as np
+    from scipy.linalg import expm
+
     n, m = b_c.shape
     block = np.zeros((n + m, n + m))
     block[:n, :n] = a_c

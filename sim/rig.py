@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from drivers.base import Clock, DriverContext
 from gpcd.config import Config
 from sim.disturbances import schedule
@@ -58,6 +56,8 @@ class SimRig:
         self.encoder: EncoderSim | None = None
         self.drive: DriveSim | None = None
         if realistic:
+            import numpy as np  # only realistic sensors draw noise (gpcd zero needs none)
+
             rng = np.random.default_rng(sim.seed)
             self.inclinometer = InclinometerSim(model.inclinometer, rng, self.start_ns)
             self.encoder = EncoderSim(model.encoder, self.start_ns)

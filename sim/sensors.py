@@ -9,8 +9,10 @@ numpy Generator in blocks ahead of time; per sample only floats are touched.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:  # the rig builds the Generator: an ideal-sensor sim never loads numpy
+    import numpy as np
 
 from drivers.base import Sample
 from gpcd.config import DriveModel, EncoderModel, InclinometerModel

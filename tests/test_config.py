@@ -172,7 +172,7 @@ def test_missing_file(cli: Cli, tmp_path: Path) -> None:
     missing = tmp_path / "nope.yaml"
     r = cli(["simulate", "--config", missing])
     assert r.status == 2
-    assert r.err == f"gpcd: error: {missing}: no such file\n"
+    assert r.err == f"gpcd simulate: error: {missing}: no such file\n"
 
 
 def test_a_directory_is_not_a_config(cli: Cli, tmp_path: Path) -> None:

@@ -72,7 +72,7 @@ def test_several_runs_with_labels_and_title(runs: list[Path], tmp_path: Path, cl
 def one_line_refusal(r: Any, *words: str) -> None:
     assert r.status == 2
     assert r.out == ""
-    assert r.err.count("\n") == 1 and r.err.startswith("gpcd: error: ")
+    assert r.err.count("\n") == 1 and r.err.startswith("gpcd plot: error: ")
     for w in words:
         assert w in r.err
 
