@@ -149,12 +149,35 @@ def _message(exc: BaseException, prog: str) -> str:
     return text
 
 
-def _numerical_failure(exc: BaseException) -> bool:
-    """An overflow or a singular matrix in the numerics a config drives (exit 2, not a trace)."""
-    if isinstance(exc, ArithmeticError):
-        return True
+_NUMERICS_KEYS = {"gpcd.estimator": "estimator", "gpcd.gpc": "controller", "gpcd.lqr": "controller",
+                  "gpcd.design": "controller", "gpcd.model": "plant", "sim": "sim"}
+"""The module whose numerics failed → the config section whose values drove them."""
+
+
+def _numerical_failure(exc: BaseException) -> str | None:
+    """For an overflow, a singular matrix or an ill-conditioned problem in the numerics a config
+    drives, the config section to name (``estimator`` for the Kalman design, …); else None.
+
+    The values are each within their bounds (:mod:`gpcd.config`), but some combinations still
+    defeat a solver; that is bad input (exit 2), not a traceback.
+    """
     numpy = sys.modules.get("numpy")
-    return numpy is not None and isinstance(exc, numpy.linalg.LinAlgError)
+    frames = []
+    tb = exc.__traceback__
+    while tb is not None:
+        frames.append(tb.tb_frame.f_globals.get("__name__", ""))
+        tb = tb.tb_next
+    numeric = (isinstance(exc, ArithmeticError)
+               or (numpy is not None and isinstance(exc, numpy.linalg.LinAlgError))
+               or (isinstance(exc, ValueError) and bool(frames)
+                   and frames[-1].split(".")[0] in ("numpy", "scipy")))
+    if not numeric:
+        return None
+    for name in reversed(frames):
+        for module, key in _NUMERICS_KEYS.items():
+            if name == module or name.startswith(module + "."):
+                return key
+    return None
 
 
 def _unstable_gain(exc: BaseException) -> bool:
@@ -193,10 +216,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except Exception as exc:
         if _unstable_gain(exc):
             return error(exc, EXIT_USAGE)
-        if _numerical_failure(exc):
+        key = _numerical_failure(exc)
+        if key is not None:
             source = getattr(args, "config", None) or "the packaged config"
-            return error(ConfigError(str(source), "", "its values overflow the numerics "
-                                     f"({_message(exc, prog)}); bring them nearer the "
+            return error(ConfigError(str(source), key, "the numerics fail on these values "
+                                     f"({_message(exc, prog)[:120]}); bring them nearer a "
                                      "rig's"), EXIT_USAGE)
         raise
 

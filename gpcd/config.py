@@ -17,7 +17,7 @@ from typing import Any
 
 import yaml
 
-from gpcd.configreader import ConfigError, Section, load_yaml
+from gpcd.configreader import MAX_CONFIG_BYTES, ConfigError, Section, YamlLimit, load_yaml
 from gpcd.model import PlantParams
 
 DEFAULT_CONFIG = "sim.yaml"
@@ -32,6 +32,23 @@ MAX_HORIZON = 100_000
 ESTIMATOR_KINDS = ("difference", "filtered", "kalman")
 SENSOR_KINDS = ("ideal", "realistic")
 DISTURBANCE_KINDS = ("impulse", "constant", "mass")
+
+PLANT_BOUNDS = {"m1": (1e-3, 1e3), "m2": (1e-3, 1e3), "l1": (1e-4, 10.0), "l2": (1e-4, 10.0),
+                "i1": (1e-8, 1e3), "i2": (1e-8, 1e3), "g": (0.1, 100.0)}
+"""Bounds of Table 1's values [kg, m, kg m², m/s²]: from a gram, a tenth of a millimetre and a
+wheel of 10 g at 1 mm to a tonne on a 10 m mast, under a gravity from 0.1 to 100 m/s²
+(the Moon: 1.62, Jupiter: 24.8)."""
+MAX_POLE_PERIOD = 5.0
+"""The open-loop unstable pole √(m̄l g / I) [rad/s] times ``controller.period_s`` at most: the
+body's divergence over one period (e^{pT}, 148 here; 1.09 on the paper's rig at T = 10 ms)."""
+MIN_TELEMETRY_BYTES = 65_536
+"""``runtime.telemetry.max_bytes`` at least this (some 400 rows of ~150 bytes per file)."""
+MAX_TELEMETRY_KEEP = 100
+"""``runtime.telemetry.keep`` at most this many rotated files (each rotation renames them all)."""
+MIN_SIM_STEP_S = 1e-5
+"""``sim.max_step_s`` at least 10 µs: 1000 RK4 sub-steps per 10 ms period already."""
+MAX_SIM_DURATION_S = 86_400.0
+"""``sim.duration_s`` at most a day of simulated time."""
 
 
 @dataclass(frozen=True)
@@ -246,38 +263,50 @@ class Config:
 
 def _plant(s: Section) -> PlantParams:
     d = PlantParams()
-    return PlantParams(**{name: s.number(name, getattr(d, name), above=0.0)
-                          for name in ("m1", "m2", "l1", "l2", "i1", "i2", "g")})
+    return PlantParams(**{name: s.number(name, getattr(d, name), minval=low, maxval=high)
+                          for name, (low, high) in PLANT_BOUNDS.items()})
 
 
 def _controller(s: Section) -> ControllerConfig:
     d = ControllerConfig()
     return ControllerConfig(
         kind=s.choice("kind", d.kind, CONTROLLER_KINDS),
-        period_s=s.number("period_s", d.period_s, above=0.0, maxval=1.0),
+        period_s=s.number("period_s", d.period_s, minval=1e-5, maxval=1.0),
         horizon=s.integer("horizon", d.horizon, minval=1, maxval=MAX_HORIZON),
-        lambda_=s.number("lambda", d.lambda_, above=0.0),
-        terminal_weight=s.numbers("terminal_weight", d.terminal_weight, lengths=(3, 4), minval=0.0),
+        lambda_=s.number("lambda", d.lambda_, minval=1e-6, maxval=1e9),
+        terminal_weight=s.numbers("terminal_weight", d.terminal_weight, lengths=(3, 4), minval=0.0,
+                                  maxval=1e9),
     )
+
+
+def _check_pole_period(s: Section, plant: PlantParams, period_s: float) -> None:
+    """Refuse a period the body diverges over by more than e^:data:`MAX_POLE_PERIOD`: the
+    discretised model and the gain's recursion would overflow (and no loop could hold it)."""
+    pole = plant.unstable_pole
+    if pole * period_s > MAX_POLE_PERIOD:
+        raise s.error("period_s", f"{period_s:g} s is too long for the plant: its unstable pole "
+                      f"is {pole:.4g} rad/s, pole x period must be <= {MAX_POLE_PERIOD:g}")
 
 
 def _estimator(s: Section) -> EstimatorConfig:
     d = EstimatorConfig()
     return EstimatorConfig(
         kind=s.choice("kind", d.kind, ESTIMATOR_KINDS),
-        cutoff_hz=s.number("cutoff_hz", d.cutoff_hz, above=0.0),
-        process_noise_nm=s.number("process_noise_nm", d.process_noise_nm, above=0.0),
+        cutoff_hz=s.number("cutoff_hz", d.cutoff_hz, above=0.0, maxval=1e5),
+        process_noise_nm=s.number("process_noise_nm", d.process_noise_nm, minval=1e-4,
+                                  maxval=100.0),
         inclinometer_noise_deg=s.number("inclinometer_noise_deg", d.inclinometer_noise_deg,
-                                        above=0.0),
-        encoder_noise_rad=s.number("encoder_noise_rad", d.encoder_noise_rad, above=0.0),
+                                        minval=1e-4, maxval=10.0),
+        encoder_noise_rad=s.number("encoder_noise_rad", d.encoder_noise_rad, minval=1e-7,
+                                   maxval=1.0),
     )
 
 
 def _motor(s: Section) -> MotorConfig:
     d = MotorConfig()
     return MotorConfig(
-        torque_per_volt=s.number("torque_per_volt", d.torque_per_volt, above=0.0),
-        voltage_limit=s.number("voltage_limit", d.voltage_limit, above=0.0),
+        torque_per_volt=s.number("torque_per_volt", d.torque_per_volt, above=0.0, maxval=1e3),
+        voltage_limit=s.number("voltage_limit", d.voltage_limit, above=0.0, maxval=1e3),
         sign=s.sign("sign", d.sign),
     )
 
@@ -292,9 +321,10 @@ def _safety(s: Section, default_arming: str) -> SafetyConfig:
         arming=s.choice("arming", default_arming, ("auto", "manual")),
         engage_tilt_deg=engage,
         max_tilt_deg=max_tilt,
-        max_wheel_speed_rad_s=s.number("max_wheel_speed_rad_s", d.max_wheel_speed_rad_s, above=0.0),
-        sensor_timeout_s=s.number("sensor_timeout_s", d.sensor_timeout_s, above=0.0),
-        max_overruns=s.integer("max_overruns", d.max_overruns, minval=1),
+        max_wheel_speed_rad_s=s.number("max_wheel_speed_rad_s", d.max_wheel_speed_rad_s, above=0.0,
+                                       maxval=1e5),
+        sensor_timeout_s=s.number("sensor_timeout_s", d.sensor_timeout_s, above=0.0, maxval=10.0),
+        max_overruns=s.integer("max_overruns", d.max_overruns, minval=1, maxval=1_000_000),
     )
 
 
@@ -331,24 +361,24 @@ def _sensor_model(s: Section) -> SensorModel:
     i, e, r = s.section("inclinometer"), s.section("encoder"), s.section("drive")
     di, de, dr = InclinometerModel(), EncoderModel(), DriveModel()
     incl = InclinometerModel(
-        rate_hz=i.number("rate_hz", di.rate_hz, above=0.0, maxval=1e5),
-        noise_deg=i.number("noise_deg", di.noise_deg, minval=0.0),
-        resolution_deg=i.number("resolution_deg", di.resolution_deg, minval=0.0),
-        bandwidth_hz=i.number("bandwidth_hz", di.bandwidth_hz, above=0.0),
+        rate_hz=i.number("rate_hz", di.rate_hz, minval=1.0, maxval=1e5),
+        noise_deg=i.number("noise_deg", di.noise_deg, minval=0.0, maxval=10.0),
+        resolution_deg=i.number("resolution_deg", di.resolution_deg, minval=0.0, maxval=10.0),
+        bandwidth_hz=i.number("bandwidth_hz", di.bandwidth_hz, minval=0.01, maxval=1e5),
         latency_s=i.number("latency_s", di.latency_s, minval=0.0, maxval=1.0),
         bias_deg=i.number("bias_deg", di.bias_deg, minval=-45.0, maxval=45.0),
     )
     enc = EncoderModel(
-        counts_per_rev=e.integer("counts_per_rev", de.counts_per_rev, minval=1),
-        rate_hz=e.number("rate_hz", de.rate_hz, above=0.0, maxval=1e5),
+        counts_per_rev=e.integer("counts_per_rev", de.counts_per_rev, minval=1, maxval=1 << 31),
+        rate_hz=e.number("rate_hz", de.rate_hz, minval=1.0, maxval=1e5),
     )
     drive = DriveModel(
-        current_limit_a=r.number("current_limit_a", dr.current_limit_a, above=0.0),
+        current_limit_a=r.number("current_limit_a", dr.current_limit_a, above=0.0, maxval=1e4),
         torque_constant_nm_per_a=r.number("torque_constant_nm_per_a",
-                                          dr.torque_constant_nm_per_a, above=0.0),
+                                          dr.torque_constant_nm_per_a, above=0.0, maxval=100.0),
         back_emf=r.boolean("back_emf", dr.back_emf),
-        supply_v=r.number("supply_v", dr.supply_v, above=0.0),
-        resistance_ohm=r.number("resistance_ohm", dr.resistance_ohm, above=0.0),
+        supply_v=r.number("supply_v", dr.supply_v, above=0.0, maxval=1e4),
+        resistance_ohm=r.number("resistance_ohm", dr.resistance_ohm, minval=1e-6, maxval=1e4),
     )
     return SensorModel(_finished(i, incl), _finished(e, enc), _finished(r, drive))
 
@@ -357,14 +387,16 @@ def _disturbance(s: Section) -> Disturbance:
     kind = s.choice("kind", "", DISTURBANCE_KINDS) if s.has("kind") else None
     if kind is None:
         raise s.error("kind", f"is required: one of {', '.join(DISTURBANCE_KINDS)}")
-    start = s.number("start_s", 0.0, minval=0.0)
+    start = s.number("start_s", 0.0, minval=0.0, maxval=MAX_SIM_DURATION_S)
     if kind == "impulse":
-        return Disturbance(kind, start, duration_s=s.number("duration_s", 0.1, above=0.0),
-                           torque_nm=s.number("torque_nm", 0.0))
+        return Disturbance(kind, start, duration_s=s.number("duration_s", 0.1, above=0.0,
+                                                            maxval=MAX_SIM_DURATION_S),
+                           torque_nm=s.number("torque_nm", 0.0, minval=-1e4, maxval=1e4))
     if kind == "constant":
-        return Disturbance(kind, start, torque_nm=s.number("torque_nm", 0.0))
-    return Disturbance(kind, start, mass_kg=s.number("mass_kg", 0.0, above=0.0),
-                       distance_m=s.number("distance_m", 0.0, minval=0.0),
+        return Disturbance(kind, start, torque_nm=s.number("torque_nm", 0.0, minval=-1e4,
+                                                           maxval=1e4))
+    return Disturbance(kind, start, mass_kg=s.number("mass_kg", 0.0, above=0.0, maxval=1e4),
+                       distance_m=s.number("distance_m", 0.0, minval=0.0, maxval=100.0),
                        angle_deg=s.number("angle_deg", 0.0, minval=-180.0, maxval=180.0))
 
 
@@ -387,13 +419,13 @@ def _sim(s: Section) -> SimConfig:
     return SimConfig(
         initial_tilt_deg=s.number("initial_tilt_deg", d.initial_tilt_deg,
                                   minval=-90.0, maxval=90.0),
-        inertia_error=s.number("inertia_error", d.inertia_error, above=-1.0),
+        inertia_error=s.number("inertia_error", d.inertia_error, minval=-0.99, maxval=100.0),
         sensors=s.choice("sensors", d.sensors, SENSOR_KINDS),
         sensor_model=_finished(model, _sensor_model(model)),
         disturbances=_disturbances(s),
-        seed=s.integer("seed", d.seed, minval=0),
-        max_step_s=s.number("max_step_s", d.max_step_s, above=0.0),
-        duration_s=s.number("duration_s", d.duration_s, above=0.0),
+        seed=s.integer("seed", d.seed, minval=0, maxval=(1 << 64) - 1),
+        max_step_s=s.number("max_step_s", d.max_step_s, minval=MIN_SIM_STEP_S, maxval=0.1),
+        duration_s=s.number("duration_s", d.duration_s, above=0.0, maxval=MAX_SIM_DURATION_S),
     )
 
 
@@ -402,15 +434,16 @@ def _runtime(s: Section) -> RuntimeConfig:
     realtime = RealtimeConfig(
         enabled=r.boolean("enabled", True),
         priority=r.integer("priority", 80, minval=1, maxval=99),
-        cpu=r.optional_integer("cpu", minval=0),
+        cpu=r.optional_integer("cpu", minval=0, maxval=1023),
         lock_memory=r.boolean("lock_memory", True),
     )
     r.finish()
     t = s.section("telemetry")
     telemetry = TelemetryConfig(
         path=t.optional_string("path"),
-        max_bytes=t.integer("max_bytes", TelemetryConfig.max_bytes, minval=4096),
-        keep=t.integer("keep", TelemetryConfig.keep, minval=0),
+        max_bytes=t.integer("max_bytes", TelemetryConfig.max_bytes, minval=MIN_TELEMETRY_BYTES,
+                            maxval=1 << 50),
+        keep=t.integer("keep", TelemetryConfig.keep, minval=0, maxval=MAX_TELEMETRY_KEEP),
     )
     t.finish()
     return RuntimeConfig(realtime=realtime, runtime_dir=s.optional_string("runtime_dir"),
@@ -433,10 +466,14 @@ def from_mapping(data: Any, source: str) -> Config:
         return value
 
     drivers = read("drivers", _drivers)
+    plant = read("plant", _plant)
+    controller = read("controller", _controller)
+    _check_pole_period(readers.get("controller") or Section(source, "controller", None), plant,
+                       controller.period_s)
     return Config(
         source=source,
-        plant=read("plant", _plant),
-        controller=read("controller", _controller),
+        plant=plant,
+        controller=controller,
         estimator=read("estimator", _estimator),
         motor=read("motor", _motor),
         safety=read("safety", _safety, "auto" if drivers.all_sim else "manual"),
@@ -454,6 +491,8 @@ def parse(text: str, source: str) -> Config:
         mark = getattr(exc, "problem_mark", None)
         problem = getattr(exc, "problem", None) or "invalid YAML"
         where = f"line {mark.line + 1}" if mark is not None else ""
+        if isinstance(exc, YamlLimit):
+            raise ConfigError(source, where, f"refused: {problem}") from None
         raise ConfigError(source, where, f"YAML syntax error: {problem}") from None
     return from_mapping(data, source)
 
@@ -465,10 +504,20 @@ def load(path: str | Path | None = None) -> Config:
         return parse(text, f"<packaged {DEFAULT_CONFIG}>")
     p = Path(path)
     try:
-        text = p.read_text("utf-8")
+        with p.open("rb") as f:
+            data = f.read(MAX_CONFIG_BYTES + 1)  # never more: a huge file is refused unread
+        if len(data) > MAX_CONFIG_BYTES:
+            raise ConfigError(str(p), "", f"refused: larger than {MAX_CONFIG_BYTES} bytes")
+        text = data.decode("utf-8")
     except FileNotFoundError:
         raise ConfigError(str(p), "", "no such file") from None
-    except (IsADirectoryError, PermissionError, UnicodeDecodeError) as exc:
-        raise ConfigError(str(p), "", f"cannot read: {exc.__class__.__name__}") from None
+    except IsADirectoryError:
+        raise ConfigError(str(p), "", "cannot read: a directory") from None
+    except PermissionError:
+        raise ConfigError(str(p), "", "cannot read: permission denied") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(p), "", f"cannot read: not UTF-8 (byte {exc.start})") from None
+    except OSError as exc:
+        raise ConfigError(str(p), "", f"cannot read: {exc.strerror or 'I/O error'}") from None
     return parse(text, str(p))
 

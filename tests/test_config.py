@@ -88,17 +88,17 @@ REFUSED = [
     ("controller: {period_s: 10ms}\n", "controller.period_s", "number"),
     ("safety: {arming: 1}\n", "safety.arming", "string"),
     ("sim: {initial_tilt_deg: null}\n", "sim.initial_tilt_deg", "number"),
-    *[(f"plant: {{{name}: {value}}}\n", f"plant.{name}", "> 0")
+    *[(f"plant: {{{name}: {value}}}\n", f"plant.{name}", "must be >= ")
       for name in ("m1", "m2", "l1", "l2", "i1", "i2", "g") for value in ("0", "-1.5")],
-    ("controller: {period_s: 0}\n", "controller.period_s", "> 0"),
-    ("controller: {period_s: -0.01}\n", "controller.period_s", "> 0"),
+    ("controller: {period_s: 0}\n", "controller.period_s", ">= 1e-05"),
+    ("controller: {period_s: -0.01}\n", "controller.period_s", ">= 1e-05"),
     ("controller: {horizon: 2.5}\n", "controller.horizon", "integer"),
     ("controller: {horizon: 0}\n", "controller.horizon", ">= 1"),
     ("controller: {horizon: -4}\n", "controller.horizon", ">= 1"),
     ("controller: {horizon: true}\n", "controller.horizon", "integer"),
     ("controller: {horizon: '40'}\n", "controller.horizon", "integer"),
-    ("controller: {lambda: 0}\n", "controller.lambda", "> 0"),
-    ("controller: {lambda: -40}\n", "controller.lambda", "> 0"),
+    ("controller: {lambda: 0}\n", "controller.lambda", ">= 1e-06"),
+    ("controller: {lambda: -40}\n", "controller.lambda", ">= 1e-06"),
     ("controller: {terminal_weight: [1, 1]}\n", "controller.terminal_weight", "3 or 4"),
     ("controller: {terminal_weight: [1, 1, 1, 1, 1]}\n", "controller.terminal_weight", "3 or 4"),
     ("controller: {terminal_weight: [1, -1, 1]}\n", "controller.terminal_weight", ">= 0"),
@@ -118,11 +118,11 @@ REFUSED = [
     ("safety: {sensor_timeout_s: 0}\n", "safety.sensor_timeout_s", "> 0"),
     ("safety: {max_overruns: 0}\n", "safety.max_overruns", ">= 1"),
     ("safety: {arming: later}\n", "safety.arming", "must be one of"),
-    ("sim: {inertia_error: -1}\n", "sim.inertia_error", "> -1"),
+    ("sim: {inertia_error: -1}\n", "sim.inertia_error", ">= -0.99"),
     ("sim: {initial_tilt_deg: 100}\n", "sim.initial_tilt_deg", "<= 90"),
     ("sim: {sensors: perfect}\n", "sim.sensors", "must be one of"),
-    ("sim: {max_step_s: 0}\n", "sim.max_step_s", "> 0"),
-    ("runtime: {telemetry: {max_bytes: 100}}\n", "runtime.telemetry.max_bytes", ">= 4096"),
+    ("sim: {max_step_s: 0}\n", "sim.max_step_s", ">= 1e-05"),
+    ("runtime: {telemetry: {max_bytes: 100}}\n", "runtime.telemetry.max_bytes", ">= 65536"),
     ("runtime: {telemetry: {keep: -1}}\n", "runtime.telemetry.keep", ">= 0"),
     ("runtime: {realtime: {priority: 100}}\n", "runtime.realtime.priority", "<= 99"),
     ("runtime: {realtime: {cpu: -1}}\n", "runtime.realtime.cpu", ">= 0"),
@@ -149,7 +149,7 @@ def test_the_error_carries_file_key_and_reason() -> None:
     with pytest.raises(ConfigError) as info:
         from_mapping({"controller": {"lambda": 0}}, "cfg.yaml")
     assert (info.value.source, info.value.key) == ("cfg.yaml", "controller.lambda")
-    assert "> 0" in info.value.reason
+    assert ">= 1e-06" in info.value.reason
     assert str(info.value).startswith("cfg.yaml: controller.lambda: ")
 
 
@@ -258,7 +258,7 @@ def test_exponent_notation_is_a_number(cli: Cli, write_config: Callable[..., Pat
 def test_runtime_safety_and_motor_values_are_read(write_config: Callable[..., Path]) -> None:
     c = load(write_config(
         "runtime:\n  realtime: {enabled: false, priority: 50, cpu: 1, lock_memory: false}\n"
-        "  runtime_dir: /run/x\n  telemetry: {path: /var/log/t.csv, max_bytes: 8192, keep: 2}\n"
+        "  runtime_dir: /run/x\n  telemetry: {path: /var/log/t.csv, max_bytes: 65536, keep: 2}\n"
         "safety: {arming: manual, engage_tilt_deg: 5, max_tilt_deg: 10, max_overruns: 3}\n"
         "motor: {torque_per_volt: 0.5, voltage_limit: 4, sign: -1}\n"))
     rt = c.runtime
@@ -266,7 +266,192 @@ def test_runtime_safety_and_motor_values_are_read(write_config: Callable[..., Pa
             rt.realtime.lock_memory) == (False, 50, 1, False)
     assert rt.runtime_dir == "/run/x"
     assert (rt.telemetry.path, rt.telemetry.max_bytes, rt.telemetry.keep) == \
-        ("/var/log/t.csv", 8192, 2)
+        ("/var/log/t.csv", 65536, 2)
     assert (c.safety.arming, c.safety.engage_tilt_deg, c.safety.max_tilt_deg,
             c.safety.max_overruns) == ("manual", 5.0, 10.0, 3)
     assert (c.motor.sign, c.motor.torque_limit_nm) == (-1, 2.0)
+
+
+# --- issue 8 items 24-26: bombs, deep nesting, huge integers, every numeric key bounded ----------
+
+def billion_laughs() -> str:
+    """The classic 9 × 9 levels of aliases: ~340 bytes, 9⁹ strings once expanded."""
+    lines = ['a: &a ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
+    for prev, name in zip("abcdefgh", "bcdefghi"):
+        lines.append(f"{name}: &{name} [" + ",".join([f"*{prev}"] * 9) + "]")
+    return "\n".join(lines) + "\n"
+
+
+def one_line(r: Any, status: int = 2) -> str:
+    assert r.status == status, r.err
+    assert r.out == "" and r.err.count("\n") == 1 and "Traceback" not in r.err, r.err
+    return str(r.err)
+
+
+@pytest.mark.parametrize(("text", "words"), [
+    (billion_laughs(), "line 5: refused: more than 10000 values"),
+    ("plant: {m1: [" + ",".join(["1"] * 300_000) + "]}\n", "line 1: refused: more than 10000"),
+    ("a: &a [1, *a]\n", "line 1: refused: an alias inside its own anchor"),
+    ("plant: " + "[" * 600 + "]" * 600 + "\n", "line 1: refused: nested deeper than 32 levels"),
+    ("plant: " + "{a: " * 499 + "1" + "}" * 499 + "\n", "refused: nested deeper than 32"),
+    ("plant: {m1: " + "9" * 5000 + "}\n", "line 1: refused: an integer of more than 30 digits"),
+    ("sim: {seed: 0b" + "1" * 20000 + "}\n", "line 1: refused: an integer of more than 30"),
+])
+def test_bombs_are_refused_quickly_by_their_line(text: str, words: str, cli: Cli,
+                                                write_config: Callable[..., Path]) -> None:
+    """A 338-byte alias bomb took 47 s and 2.2 GB, then a MemoryError traceback; nesting and
+    huge integers were tracebacks. Each is one line now, within a second."""
+    import time
+
+    path = write_config(text)
+    start = time.perf_counter()
+    err = one_line(cli(["gain", "--config", path]))
+    assert time.perf_counter() - start < 3.0
+    assert f"{path}: " in err and words in err
+
+
+def test_a_huge_file_is_refused_unread(cli: Cli, tmp_path: Path) -> None:
+    """A 6 MB list (73 s before): refused by its size, before YAML reads a byte of it."""
+    path = tmp_path / "big.yaml"
+    path.write_text("plant: {m1: [" + ",".join(["1"] * 3_000_000) + "]}\n", encoding="utf-8")
+    err = one_line(cli(["gain", "--config", path]))
+    assert f"{path}: refused: larger than 1048576 bytes" in err
+
+
+def test_anchors_and_merge_keys_within_the_bound_still_work(write_config: Callable[..., Path]
+                                                           ) -> None:
+    c = load(write_config("controller: &c {horizon: 50}\nsim:\n  disturbances:\n"
+                          "    - &push {kind: impulse, start_s: 1, torque_nm: 0.2}\n"
+                          "    - {<<: *push, start_s: 2}\n"))
+    assert c.controller.horizon == 50
+    assert [d.start_s for d in c.sim.disturbances] == [1.0, 2.0]
+
+
+@pytest.mark.parametrize(("text", "key", "words"), [
+    # the cases of the issue: a traceback (exit 1) each before
+    ("plant: {g: 1.0e308}\n", "plant.g", "<= 100"),
+    ("controller: {terminal_weight: [1.0e308, 1, 1]}\n", "controller.terminal_weight", "<= 1e+09"),
+    ("estimator: {kind: kalman, process_noise_nm: 1.0e300}\n", "estimator.process_noise_nm",
+     "<= 100"),
+    ("sim: {disturbances: [{kind: impulse, start_s: 1.0e300}]}\n", "sim.disturbances[0].start_s",
+     "<= 86400"),
+    ("runtime: {telemetry: {keep: 1000000000}}\n", "runtime.telemetry.keep", "<= 100"),
+    ("runtime: {telemetry: {keep: 100000, max_bytes: 4096}}\n", "runtime.telemetry.max_bytes",
+     ">= 65536"),
+    ("runtime: {telemetry: {keep: 100000, max_bytes: 65536}}\n", "runtime.telemetry.keep",
+     "<= 100"),
+    ("runtime: {telemetry: {keep: 10, max_bytes: 4096}}\n", "runtime.telemetry.max_bytes",
+     ">= 65536"),
+    ("sim: {max_step_s: 1.0e-9}\n", "sim.max_step_s", ">= 1e-05"),
+    # the body diverging by more than e^5 over one period: the model's exponential overflows
+    ("plant: {l1: 0.0001, l2: 0.0001, i1: 1.0e-8, g: 100}\ncontroller: {period_s: 1}\n",
+     "controller.period_s", "pole x period must be <= 5"),
+    # within every bound, but a combination the Kalman design cannot solve: named, exit 2
+    ("plant: {i2: 1.0e-8, m2: 0.001, l2: 10}\ncontroller: {period_s: 0.1}\nestimator: {kind: "
+     "kalman, process_noise_nm: 100, inclinometer_noise_deg: 10, encoder_noise_rad: 1}\n",
+     "estimator", "the numerics fail on these values"),
+])
+def test_values_are_refused_by_key_not_a_traceback(text: str, key: str, words: str, cli: Cli,
+                                                   write_config: Callable[..., Path]) -> None:
+    path = write_config(text)
+    err = one_line(cli(["simulate", "--duration", "0.1", "--config", path]))
+    assert f"{path}: {key}: " in err and words in err
+    assert "Error" not in err.split(words)[0]  # no Python class name before the reason
+
+
+BOUNDS: list[tuple[str, float, float] | tuple[str, float, float, dict[str, Any]]] = [
+    # dotted key, lowest and highest value accepted (README's config table)[, other keys set]
+    ("plant.m1", 1e-3, 1e3), ("plant.m2", 1e-3, 1e3), ("plant.l1", 1e-4, 10),
+    ("plant.l2", 1e-4, 10), ("plant.i1", 1e-8, 1e3), ("plant.i2", 1e-8, 1e3),
+    ("plant.g", 0.1, 100),
+    ("controller.period_s", 1e-5, 1, {"plant": {"g": 0.1}}),  # pole x period <= 5 too
+    ("controller.horizon", 1, 100_000),
+    ("controller.lambda", 1e-6, 1e9), ("estimator.cutoff_hz", 1e-9, 1e5),
+    ("estimator.process_noise_nm", 1e-4, 100), ("estimator.inclinometer_noise_deg", 1e-4, 10),
+    ("estimator.encoder_noise_rad", 1e-7, 1), ("motor.torque_per_volt", 1e-9, 1e3),
+    ("motor.voltage_limit", 1e-9, 1e3),
+    ("safety.max_tilt_deg", 1e-9, 90, {"safety": {"engage_tilt_deg": 1e-10}}),
+    ("safety.engage_tilt_deg", 1e-9, 34), ("safety.max_wheel_speed_rad_s", 1e-9, 1e5),
+    ("safety.sensor_timeout_s", 1e-9, 10), ("safety.max_overruns", 1, 1_000_000),
+    ("sim.initial_tilt_deg", -90, 90), ("sim.inertia_error", -0.99, 100),
+    ("sim.seed", 0, 2**64 - 1), ("sim.max_step_s", 1e-5, 0.1), ("sim.duration_s", 1e-9, 86_400),
+    ("sim.sensor_model.inclinometer.rate_hz", 1, 1e5),
+    ("sim.sensor_model.inclinometer.noise_deg", 0, 10),
+    ("sim.sensor_model.inclinometer.resolution_deg", 0, 10),
+    ("sim.sensor_model.inclinometer.bandwidth_hz", 0.01, 1e5),
+    ("sim.sensor_model.inclinometer.latency_s", 0, 1),
+    ("sim.sensor_model.inclinometer.bias_deg", -45, 45),
+    ("sim.sensor_model.encoder.counts_per_rev", 1, 2**31),
+    ("sim.sensor_model.encoder.rate_hz", 1, 1e5),
+    ("sim.sensor_model.drive.current_limit_a", 1e-9, 1e4),
+    ("sim.sensor_model.drive.torque_constant_nm_per_a", 1e-9, 100),
+    ("sim.sensor_model.drive.supply_v", 1e-9, 1e4),
+    ("sim.sensor_model.drive.resistance_ohm", 1e-6, 1e4),
+    ("runtime.realtime.priority", 1, 99), ("runtime.realtime.cpu", 0, 1023),
+    ("runtime.telemetry.max_bytes", 65_536, 2**50), ("runtime.telemetry.keep", 0, 100),
+]
+"""Keys whose bounds above include 1e-9 are strict (> 0): the value just above is accepted."""
+DISTURBANCE_BOUNDS = [("impulse", "start_s", 0, 86_400), ("impulse", "duration_s", 1e-9, 86_400),
+                      ("impulse", "torque_nm", -1e4, 1e4), ("constant", "torque_nm", -1e4, 1e4),
+                      ("mass", "mass_kg", 1e-9, 1e4), ("mass", "distance_m", 0, 100),
+                      ("mass", "angle_deg", -180, 180)]
+"""Entries of ``sim.disturbances`` (a ``mass`` entry also has ``mass_kg: 1``)."""
+
+
+def nested(key: str, value: Any) -> dict[str, Any]:
+    for part in reversed(key.split(".")):
+        value = {part: value}
+    return value  # type: ignore[no-any-return]
+
+
+def merged(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = merged(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def beyond(value: float, side: int) -> float:
+    """Just outside a bound: below the lowest (side −1), above the highest (+1)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 1:
+        return value + side
+    if value == 1e-9:
+        return 0.0  # a strict bound: 0 is refused
+    return value * 2.0 ** side if value > 0 else value + side * max(1.0, abs(value) * 0.01)
+
+
+def bound_cases() -> list[tuple[str, dict[str, Any], str]]:
+    cases = []
+    for key, low, high, *context in BOUNDS:
+        for side, edge in ((-1, low), (1, high)):
+            for value, refused in ((edge, ""), (beyond(edge, side), key)):
+                data = merged(context[0] if context else {}, nested(key, value))
+                cases.append((f"{key}={value}", data, refused))
+    for kind, name, low, high in DISTURBANCE_BOUNDS:
+        for side, edge in ((-1, low), (1, high)):
+            for value, key in ((edge, ""), (beyond(edge, side), f"sim.disturbances[0].{name}")):
+                entry = {"kind": kind, **({"mass_kg": 1} if kind == "mass" else {}), name: value}
+                cases.append((f"{kind}.{name}={value}", {"sim": {"disturbances": [entry]}}, key))
+    return cases
+
+
+@pytest.mark.parametrize(("data", "key"), [c[1:] for c in bound_cases()],
+                         ids=[c[0] for c in bound_cases()])
+def test_every_numeric_key_is_bounded(data: dict[str, Any], key: str, cli: Cli,
+                                      write_config: Callable[..., Path]) -> None:
+    """At each bound the config is accepted (and ``gain``, a short ``simulate`` end without a
+    traceback: a refused gain or a fall are results); just beyond it, refused by its key."""
+    import json
+
+    path = write_config(json.dumps(data) + "\n")
+    if key:
+        err = one_line(cli(["gain", "--config", path]))
+        assert f"{path}: {key}: must be" in err
+        return
+    config = load(path)  # accepted as written
+    assert config.source == str(path)
+    for args in (["gain"], ["simulate", "--duration", "0.05", "--json"]):
+        r = cli([*args, "--config", path])
+        assert r.status in (0, 2) and "Traceback" not in r.err
+        if r.status == 2:  # only the gain's own verdicts, by key
+            assert r.err.count("\n") == 1 and ": controller" in r.err, r.err

@@ -148,3 +148,43 @@ def test_an_integer_too_large_for_a_float_is_refused_not_a_traceback() -> None:
         s.number("m1", 1.0)
     with pytest.raises(ConfigError, match="plant.w: must be a list of 3 numbers"):
         s.numbers("w", (1.0, 1.0, 1.0), lengths=(3,))
+
+
+def test_a_huge_value_is_cut_before_it_is_formatted() -> None:
+    """The message of a refused value is short, and quick even for a value whose repr would
+    be gigabytes (a list that holds itself nine levels deep, as an alias bomb builds)."""
+    import time
+
+    value: list[Any] = ["lol"] * 9
+    for _ in range(9):
+        value = [value] * 9  # 9¹⁰ strings if formatted whole
+    start = time.perf_counter()
+    with pytest.raises(ConfigError) as info:
+        Section("f.yaml", "", {"m1": value}).number("m1", 1.0)
+    assert time.perf_counter() - start < 0.1
+    assert len(info.value.reason) < 80 and info.value.reason.startswith("must be a finite")
+    with pytest.raises(ConfigError) as info:
+        Section("f.yaml", "", {"k": "x" * 10**7}).choice("k", "a", ("a", "b"))
+    assert len(str(info.value)) < 120
+
+
+@pytest.mark.parametrize(("text", "words"), [
+    ("a: &a [1, 2]\nb: [*a, *a]\n", None),
+    ("x: [" + ",".join(["1"] * 10_001) + "]\n", "more than 10000 values"),
+    ("a: &a [" + ",".join(["1"] * 999) + "]\nb: [" + ",".join(["*a"] * 10) + "]\n",
+     "more than 10000 values"),
+    ("x: " + "[" * 33 + "]" * 33 + "\n", "nested deeper than 32 levels"),
+    ("x: " + "[" * 31 + "]" * 31 + "\n", None),
+    ("x: " + "1" * 31 + "\n", "an integer of more than 30"),
+    ("x: " + "1" * 30 + "\n", None),
+])
+def test_load_yaml_bounds(text: str, words: str | None) -> None:
+    """Values are counted with aliases expanded, as they arrive; depth and integer length too."""
+    from gpcd.configreader import YamlLimit
+
+    if words is None:
+        load_yaml(text)
+        return
+    with pytest.raises(YamlLimit) as info:
+        load_yaml(text)
+    assert words in str(info.value.problem)
