@@ -8,6 +8,7 @@ Driver options are checked by the drivers themselves when they are built (``driv
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
@@ -429,7 +430,21 @@ def _sim(s: Section) -> SimConfig:
     )
 
 
-def _runtime(s: Section) -> RuntimeConfig:
+def _telemetry_path(t: Section, base: Path | None) -> str | None:
+    """``runtime.telemetry.path``; a relative one is taken from ``base``, the config file's
+    folder (None for a config that is no file, such as the packaged default: the working
+    directory the daemon starts in)."""
+    path = t.optional_string("path")
+    if path is None:
+        return None
+    if not path.strip():
+        raise t.error("path", "must name a file, not an empty string")
+    if base is None or Path(path).is_absolute():
+        return path
+    return str(base / path)
+
+
+def _runtime(s: Section, base: Path | None) -> RuntimeConfig:
     r = s.section("realtime")
     realtime = RealtimeConfig(
         enabled=r.boolean("enabled", True),
@@ -440,7 +455,7 @@ def _runtime(s: Section) -> RuntimeConfig:
     r.finish()
     t = s.section("telemetry")
     telemetry = TelemetryConfig(
-        path=t.optional_string("path"),
+        path=_telemetry_path(t, base),
         max_bytes=t.integer("max_bytes", TelemetryConfig.max_bytes, minval=MIN_TELEMETRY_BYTES,
                             maxval=1 << 50),
         keep=t.integer("keep", TelemetryConfig.keep, minval=0, maxval=MAX_TELEMETRY_KEEP),
@@ -453,8 +468,9 @@ def _runtime(s: Section) -> RuntimeConfig:
 _SECTIONS = ("plant", "controller", "estimator", "motor", "safety", "drivers", "sim", "runtime")
 
 
-def from_mapping(data: Any, source: str) -> Config:
-    """Build and check a :class:`Config` from a parsed YAML document."""
+def from_mapping(data: Any, source: str, base: Path | None = None) -> Config:
+    """Build and check a :class:`Config` from a parsed YAML document; relative paths in it are
+    taken from ``base`` (the config file's folder), or left relative when None."""
     top = Section(source, "", data)
     readers = {name: top.section(name) for name in _SECTIONS if top.has(name)}
     top.finish()
@@ -479,12 +495,13 @@ def from_mapping(data: Any, source: str) -> Config:
         safety=read("safety", _safety, "auto" if drivers.all_sim else "manual"),
         drivers=drivers,
         sim=read("sim", _sim),
-        runtime=read("runtime", _runtime),
+        runtime=read("runtime", _runtime, base),
     )
 
 
-def parse(text: str, source: str) -> Config:
-    """Parse YAML text; a syntax error is named by its line."""
+def parse(text: str, source: str, base: Path | None = None) -> Config:
+    """Parse YAML text; a syntax error is named by its line. ``base``: as for
+    :func:`from_mapping`."""
     try:
         data = load_yaml(text)
     except yaml.YAMLError as exc:
@@ -494,11 +511,12 @@ def parse(text: str, source: str) -> Config:
         if isinstance(exc, YamlLimit):
             raise ConfigError(source, where, f"refused: {problem}") from None
         raise ConfigError(source, where, f"YAML syntax error: {problem}") from None
-    return from_mapping(data, source)
+    return from_mapping(data, source, base)
 
 
 def load(path: str | Path | None = None) -> Config:
-    """Load ``path``, or the packaged sim default when ``path`` is None."""
+    """Load ``path``, or the packaged sim default when ``path`` is None. A relative
+    ``runtime.telemetry.path`` is taken from the file's folder."""
     if path is None:
         text = resources.files("gpcd.configs").joinpath(DEFAULT_CONFIG).read_text("utf-8")
         return parse(text, f"<packaged {DEFAULT_CONFIG}>")
@@ -519,5 +537,5 @@ def load(path: str | Path | None = None) -> Config:
         raise ConfigError(str(p), "", f"cannot read: not UTF-8 (byte {exc.start})") from None
     except OSError as exc:
         raise ConfigError(str(p), "", f"cannot read: {exc.strerror or 'I/O error'}") from None
-    return parse(text, str(p))
+    return parse(text, str(p), Path(os.path.abspath(p)).parent)
 

@@ -455,3 +455,38 @@ def test_every_numeric_key_is_bounded(data: dict[str, Any], key: str, cli: Cli,
         assert r.status in (0, 2) and "Traceback" not in r.err
         if r.status == 2:  # only the gain's own verdicts, by key
             assert r.err.count("\n") == 1 and ": controller" in r.err, r.err
+
+
+# --- issue 8 item 19: a relative telemetry path is the config file's folder's ------------------
+
+def test_a_relative_telemetry_path_is_taken_from_the_config_files_folder(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    folder = tmp_path / "etc"
+    folder.mkdir()
+    (folder / "rel.yaml").write_text("runtime: {telemetry: {path: logs/t.csv}}\n", "utf-8")
+    (folder / "abs.yaml").write_text("runtime: {telemetry: {path: /var/log/t.csv}}\n", "utf-8")
+    monkeypatch.chdir(tmp_path)  # elsewhere, and the config named relatively
+    assert load("etc/rel.yaml").runtime.telemetry.path == str(folder / "logs" / "t.csv")
+    assert load(folder / "abs.yaml").runtime.telemetry.path == "/var/log/t.csv"
+    # text that is no file (the packaged default is one) keeps it: the daemon's working folder
+    assert parse("runtime: {telemetry: {path: t.csv}}\n", "<text>").runtime.telemetry.path == \
+        "t.csv"
+    with pytest.raises(ConfigError, match="runtime.telemetry.path: must name a file"):
+        parse("runtime: {telemetry: {path: ''}}\n", "<text>")
+
+
+def test_the_daemon_writes_a_relative_telemetry_path_beside_its_config(tmp_path: Path) -> None:
+    """``gpcd start`` run from another folder: the CSV lands beside the config file."""
+    folder, elsewhere = tmp_path / "rig", tmp_path / "elsewhere"
+    folder.mkdir()
+    elsewhere.mkdir()
+    config = folder / "gpcd.yaml"
+    config.write_text(f"runtime:\n  runtime_dir: {tmp_path / 'run'}\n  state_dir: "
+                      f"{tmp_path / 'state'}\n  realtime: {{enabled: false}}\n"
+                      "  telemetry: {path: run.csv}\n", "utf-8")
+    proc = subprocess.run([sys.executable, "-m", "gpcd", "start", "--duration", "0.2",
+                           "--config", "../rig/gpcd.yaml"], cwd=elsewhere, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert (folder / "run.csv").read_text("ascii").startswith("cycle,t,")
+    assert not (elsewhere / "run.csv").exists()
