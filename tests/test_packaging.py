@@ -95,3 +95,26 @@ def test_the_unpacked_wheel_runs_on_its_embedded_default(wheel: Path, tmp_path: 
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.strip().startswith(str(site))
     assert json.loads(proc.stdout)["horizon"] == 40
+
+
+def test_the_unpacked_wheel_lists_and_shows_its_configs(wheel: Path, tmp_path: Path) -> None:
+    """Outside a checkout, ``gpcd config show rig`` prints the packaged rig.yaml byte for byte
+    and ``gpcd --version`` is the wheel's version (issue 8 items 12 and 19)."""
+    site = tmp_path / "site"
+    with zipfile.ZipFile(wheel) as z:
+        z.extractall(site)
+        version = Parser().parsestr(dist_info(wheel, "METADATA"))["Version"]
+    env = {**os.environ, "PYTHONPATH": str(site)}
+
+    def gpcd(*args: str) -> subprocess.CompletedProcess[str]:
+        code = "import sys, gpcd.cli; sys.exit(gpcd.cli.main(sys.argv[1:]))"
+        return subprocess.run([sys.executable, "-c", code, *args], cwd=tmp_path, env=env,
+                              capture_output=True, text=True, timeout=60)
+
+    shown = gpcd("config", "show", "rig")
+    assert shown.returncode == 0, shown.stderr
+    assert shown.stdout == (ROOT / "config" / "rig.yaml").read_text("utf-8")
+    listed = gpcd("config", "list")
+    assert [line.split()[0] for line in listed.stdout.splitlines()] == sorted(
+        p.stem for p in (ROOT / "config").glob("*.yaml"))
+    assert gpcd("--version").stdout == f"gpcd {version}\n"
