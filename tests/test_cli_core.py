@@ -220,3 +220,18 @@ def test_config_show_prints_the_packaged_file_outside_a_checkout(tmp_path: Path)
     from gpcd.config import load
 
     assert load(tmp_path / "rig.yaml").drivers.motor.kind == "iio-dac"
+
+
+def test_a_reader_gone_away_ends_quietly() -> None:
+    """``gpcd config show rig | head -0``: no traceback, no "Exception ignored" at exit."""
+    import os
+
+    read_fd, write_fd = os.pipe()
+    os.close(read_fd)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "gpcd", "config", "show", "rig"],
+                              stdout=write_fd, stderr=subprocess.PIPE, text=True, timeout=60)
+    finally:
+        os.close(write_fd)
+    assert proc.stderr == ""
+    assert proc.returncode == 1
