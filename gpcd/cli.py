@@ -167,7 +167,7 @@ def _numerical_failure(exc: BaseException) -> str | None:
     while tb is not None:
         frames.append(tb.tb_frame.f_globals.get("__name__", ""))
         tb = tb.tb_next
-    numeric = (isinstance(exc, ArithmeticError)
+    numeric = (isinstance(exc, (OverflowError, FloatingPointError))
                or (numpy is not None and isinstance(exc, numpy.linalg.LinAlgError))
                or (isinstance(exc, ValueError) and bool(frames)
                    and frames[-1].split(".")[0] in ("numpy", "scipy")))
