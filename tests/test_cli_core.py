@@ -205,6 +205,8 @@ def test_config_list_names_every_packaged_config(cli: Cli) -> None:
     assert any(line.startswith("rig ") and "MicroStrain" in line for line in r.out.splitlines())
     listed = json.loads(cli(["config", "list", "--json"]).out)
     assert [e["name"] for e in listed] == names and all(e["summary"] for e in listed)
+    assert [e["name"] for e in listed if e["default"]] == ["sim"]
+    assert "(the default)" in next(line for line in r.out.splitlines() if line.startswith("sim "))
 
 
 def test_config_show_prints_the_packaged_file_outside_a_checkout(tmp_path: Path) -> None:

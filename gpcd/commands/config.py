@@ -12,8 +12,9 @@ from importlib import resources
 from importlib.abc import Traversable
 
 from gpcd.cli import EXIT_OK, UsageError, print_json
+from gpcd.config import DEFAULT_CONFIG
 
-SUMMARY_CHARS = 76
+SUMMARY_CHARS = 60
 """At most this many characters of a config's first comment line in ``gpcd config list``."""
 
 
@@ -49,17 +50,23 @@ def summary(text: str) -> str:
 
 
 def list_configs(args: argparse.Namespace) -> int:
+    """Each packaged config: its name, its first comment line; the default (no ``--config``)
+    marked."""
     found = {name: summary(f.read_text("utf-8")) for name, f in packaged().items()}
+    default = DEFAULT_CONFIG.removesuffix(".yaml")
     if args.json:
-        print_json([{"name": name, "summary": text} for name, text in found.items()])
+        print_json([{"name": name, "summary": text, "default": name == default}
+                    for name, text in found.items()])
         return EXIT_OK
     width = max((len(name) for name in found), default=0)
     for name, text in found.items():
-        print(f"{name:<{width}}  {text}".rstrip())
+        mark = " (the default)" if name == default else ""
+        print(f"{name:<{width}}  {text}{mark}".rstrip())
     return EXIT_OK
 
 
 def show(args: argparse.Namespace) -> int:
+    """Print one packaged config as it is shipped, comments and all."""
     configs = packaged()
     name = args.name.removesuffix(".yaml")
     if name not in configs:
