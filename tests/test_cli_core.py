@@ -202,7 +202,7 @@ def test_config_list_names_every_packaged_config(cli: Cli) -> None:
     assert r.status == 0
     names = [line.split()[0] for line in r.out.splitlines()]
     assert names == sorted(p.stem for p in root.glob("*.yaml"))
-    assert any(line.startswith("rig ") and "MicroStrain" in line for line in r.out.splitlines())
+    assert any(line.startswith("rig ") and "paper's rig" in line for line in r.out.splitlines())
     listed = json.loads(cli(["config", "list", "--json"]).out)
     assert [e["name"] for e in listed] == names and all(e["summary"] for e in listed)
     assert [e["name"] for e in listed if e["default"]] == ["sim"]
