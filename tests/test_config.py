@@ -354,9 +354,13 @@ def test_anchors_and_merge_keys_within_the_bound_still_work(write_config: Callab
 def test_values_are_refused_by_key_not_a_traceback(text: str, key: str, words: str, cli: Cli,
                                                    write_config: Callable[..., Path]) -> None:
     path = write_config(text)
-    err = one_line(cli(["simulate", "--duration", "0.1", "--config", path]))
-    assert f"{path}: {key}: " in err and words in err
-    assert "Error" not in err.split(words)[0]  # no Python class name before the reason
+    commands = [["simulate", "--duration", "0.1"]]
+    if key != "estimator":  # the gain does not build the estimator
+        commands.append(["gain"])
+    for args in commands:
+        err = one_line(cli([*args, "--config", path]))
+        assert f"{path}: {key}: " in err and words in err
+        assert "Error" not in err.split(words)[0]  # no Python class name before the reason
 
 
 BOUNDS: list[tuple[str, float, float] | tuple[str, float, float, dict[str, Any]]] = [
