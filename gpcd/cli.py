@@ -36,8 +36,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "reset": ("control", "clear a latched fault (the daemon returns to disarmed)"),
     "zero": ("zero", "write zero torque to the configured motor (no daemon)"),
     "bench": ("bench", "measure whether this computer holds the control rate"),
-    "emulate": ("emulate", "emulate a rig (pty inclinometer, counter, IIO DAC) for the real "
-                "drivers"),
+    "emulate": ("emulate", "emulate a rig (pty inclinometer, counter, IIO DAC or a CANopen "
+                "drive) for the real drivers"),
     "calibrate": ("calibrate", "estimate the inclinometer bias from the wheel's drift"),
     "sweep": ("sweep", "robustness map over two parameters"),
     "probe": ("probe", "read the sensors live; the motor is not touched"),
