@@ -173,3 +173,86 @@ def test_rig_config_loads_and_builds_without_io() -> None:
     assert [type(d).__name__ for d in drivers.all()] == ["SerialInclinometer", "CounterEncoder",
                                                          "IioDac"]
     assert math.isclose(config.motor.torque_limit_nm, 2.5)
+
+
+def test_jog_on_the_unheld_sim_refuses_sign_advice(capsys: pytest.CaptureFixture[str]) -> None:
+    # The packaged sim starts at 18 deg and nothing holds it: it falls through the whole jog.
+    assert gpcd_main(["jog", "--yes", "--json"]) == 1
+    captured = capsys.readouterr()
+    result = json.loads(captured.out)
+    assert result["held"] is False
+    assert result["motor_sign"] == result["encoder_sign"] == "unknown"
+    assert not any("flip" in a for a in result["advice"])
+    assert "not held: hold the pendulum still and retry" in captured.err
+    assert "flip" not in captured.err
+
+
+def test_jog_on_the_unheld_emulator_refuses_sign_advice(tmp_path: Path) -> None:
+    # No --hold-deg: the hand lets go as soon as the torque leaves zero, and the body falls.
+    clock = VirtualClock(10**9)
+    emulator, _, drivers = emulated_rig(tmp_path / "rig", EmulatorOptions(), clock)
+
+    def wait_until(deadline_ns: int) -> None:
+        while clock() < deadline_ns:
+            clock.advance(1_000_000)
+            emulator.tick()
+        wait_for_frames(drivers)
+
+    try:
+        rec = run_jog(drivers.inclinometer, drivers.encoder, drivers.motor, clock, wait_until,
+                      torque_nm=0.05, pulse_s=0.2, period_s=0.01, max_wheel_speed_rad_s=1500)
+    finally:
+        close_rig(emulator, drivers)
+    plant = Config().plant
+    verdict = assess(rec, plant.i2, plant.inertia)
+    assert not verdict.held and not verdict.ok
+    assert verdict.motor_sign == verdict.encoder_sign == "unknown"
+    assert verdict.advice[0].startswith("not held")
+
+
+def _held_sim(monkeypatch: pytest.MonkeyPatch, stiffness_nm_per_rad: float) -> None:
+    """The packaged sim, upright, with a compliant hand on the body (a spring and a damper)."""
+    import sim.rig
+
+    original = sim.rig.Plant
+
+    def held_plant(*args: object, **kwargs: object) -> object:
+        plant = original(*args, **kwargs)  # type: ignore[arg-type]
+        damping = 2.0 * math.sqrt(stiffness_nm_per_rad * plant.inertia)
+        plant.external_torque = lambda t_s: (-stiffness_nm_per_rad * plant.theta1
+                                             - damping * plant.theta1_dot)
+        return plant
+
+    monkeypatch.setattr(sim.rig, "Plant", held_plant)
+
+
+def test_jog_on_a_held_sim_gives_the_right_advice(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+        ) -> None:
+    _held_sim(monkeypatch, 20.0)
+    config = tmp_path / "held.yaml"
+    config.write_text("sim: {initial_tilt_deg: 0}\n")
+    assert gpcd_main(["jog", "--config", str(config), "--yes", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["held"] is True
+    assert result["motor_sign"] == result["encoder_sign"] == "ok"
+    assert result["accel_ratio"] == pytest.approx(1.0, rel=0.1)
+    assert result["body_deflection_deg"] < 0  # against the positive pulse
+
+
+def test_jog_aborts_on_n_at_the_prompt(capsys: pytest.CaptureFixture[str],
+                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    import gpcd.commands.jog as jog_command
+
+    class Terminal:
+        def isatty(self) -> bool:
+            return True
+
+    driven: list[object] = []
+    monkeypatch.setattr(sys, "stdin", Terminal())
+    monkeypatch.setattr(jog_command, "jog", lambda *a: driven.append(a))
+    for answer in ("n", "no", "N"):
+        monkeypatch.setattr("builtins.input", lambda prompt: answer)
+        assert gpcd_main(["jog"]) == 1
+        assert "aborted" in capsys.readouterr().err
+    assert driven == []  # the drivers were never opened: the motor was never driven

@@ -7,6 +7,11 @@ reacts against it: a positive C2 pushes it towards negative θ1. So the wheel's 
 the product motor.sign × encoder.sign, and the body's reaction on the inclinometer (whose sign
 ``gpcd probe`` checked) tells the motor's sign by itself. The pulse is +T for ``--pulse-s``, then
 −T as long to bring the wheel back to rest, then zero; zero on every way out.
+
+A body that is not held (it drifts, or falls) moves without the pulse, and its motion would be
+read as a reaction: the jog compares the body's motion during the pulse with its motion in two
+quiet windows of the same length, before the pulse and after the braking pulse has settled, and
+refuses to give any sign advice when the body moved in them ("not held").
 """
 
 from __future__ import annotations
@@ -36,11 +41,20 @@ from gpcd.cli import (
 from gpcd.config import Config
 
 BASELINE_S = 0.3
-REST_S = 0.2
+"""The shortest still time before the pulse [s]; at least a quiet window (``--pulse-s``) long."""
+SETTLE_S = 0.3
+"""After the braking pulse, the time a held body takes to come back to rest [s]."""
 MIN_RESPONSE = 0.2
 """Below this fraction of the model's wheel acceleration the wheel "did not respond"."""
 MIN_DEFLECTION_DEG = 0.02
 """The smallest body reaction read as a sign (beside three times the baseline's deviation)."""
+QUIET_SHARE = 0.25
+"""A quiet window's body motion above this share of the pulse's (and above the noise) is "moved
+without the pulse"."""
+FREE_REACTION_SHARE = 2.0
+"""A held body reacts less than a free one: a pulse motion above this multiple of the free
+body's ½ (T / I) t² is more than the pulse's doing."""
+NOT_HELD = "not held: hold the pendulum still and retry"
 
 
 @dataclass
@@ -57,11 +71,21 @@ class Recording:
 
     @property
     def pulse_start_s(self) -> float:
-        return BASELINE_S
+        """The pulse's start [s]: a quiet window and a little margin after the jog's start."""
+        return max(BASELINE_S, self.pulse_s + 0.05)
 
     @property
     def pulse_end_s(self) -> float:
-        return BASELINE_S + self.pulse_s
+        return self.pulse_start_s + self.pulse_s
+
+    @property
+    def quiet_after_s(self) -> float:
+        """The start of the quiet window after the braking pulse [s]."""
+        return self.pulse_end_s + self.pulse_s + SETTLE_S
+
+    @property
+    def total_s(self) -> float:
+        return self.quiet_after_s + self.pulse_s
 
 
 def run_jog(inclinometer: Inclinometer, encoder: WheelEncoder, motor: MotorOutput,
@@ -72,7 +96,7 @@ def run_jog(inclinometer: Inclinometer, encoder: WheelEncoder, motor: MotorOutpu
     rec = Recording(torque_nm, pulse_s)
     period_ns = round(period_s * 1e9)
     start = clock()
-    total_s = BASELINE_S + 2 * pulse_s + REST_S
+    total_s = rec.total_s
     deadline = start
     last_wheel: tuple[float, float] | None = None
     try:
@@ -125,15 +149,57 @@ class Verdict:
     encoder_sign: str
     motor_sign: str
     advice: tuple[str, ...]
+    held: bool = True
 
     @property
     def ok(self) -> bool:
-        return self.encoder_sign == "ok" and self.motor_sign == "ok"
+        return self.held and self.encoder_sign == "ok" and self.motor_sign == "ok"
 
 
-def assess(rec: Recording, i2: float) -> Verdict:
+def _motion(t: np.ndarray, x: np.ndarray, start_s: float, end_s: float) -> float | None:
+    """The body's range of motion [rad] over samples in [start_s, end_s), None if under 3."""
+    window = x[(t >= start_s) & (t < end_s)]
+    return float(window.max() - window.min()) if window.size >= 3 else None
+
+
+def not_held(rec: Recording, inertia: float | None) -> str | None:
+    """Why the body moved without the pulse (drifted or fell), or None when it held still.
+
+    The motion [rad] during the pulse is compared with the motion in a quiet window of the same
+    length before the pulse and one after the braking pulse has settled, and with what the
+    pulse would do to a free body of inertia ``inertia`` [kg m²]: ½ (T / I) t² (not checked
+    when ``inertia`` is None).
+    """
+    t, x = np.asarray(rec.body_t), np.asarray(rec.body)
+    pulse = _motion(t, x, rec.pulse_start_s, rec.pulse_end_s)
+    before = _motion(t, x, rec.pulse_start_s - rec.pulse_s, rec.pulse_start_s)
+    after = _motion(t, x, rec.quiet_after_s, rec.total_s + 1.0)
+    if pulse is None or before is None or after is None:
+        return "too few inclinometer samples to tell whether the body was held"
+    quiet = x[(t >= rec.pulse_start_s - rec.pulse_s) & (t < rec.pulse_start_s)]
+    # The sensor's noise from second differences, which a smooth drift or fall hardly has.
+    noise = float(np.diff(quiet, 2).std()) / math.sqrt(6.0) if quiet.size >= 5 else 0.0
+    floor = max(math.radians(MIN_DEFLECTION_DEG), 6.0 * noise)
+    for name, motion in (("before the pulse", before), ("after the pulse", after)):
+        if motion > floor and motion > QUIET_SHARE * pulse:
+            return f"the body moved {math.degrees(motion):.3f} deg {name} without torque"
+    returned = abs(float(x[t >= rec.quiet_after_s].mean() - x[t < rec.pulse_start_s].mean()))
+    if returned > floor and returned > QUIET_SHARE * pulse:
+        return f"the body ended {math.degrees(returned):.3f} deg away from where it started"
+    if inertia is None:
+        return None
+    free = 0.5 * abs(rec.torque_nm) / inertia * rec.pulse_s**2
+    if pulse > floor and pulse > FREE_REACTION_SHARE * free:
+        return (f"the body moved {math.degrees(pulse):.3f} deg during the pulse, more than a "
+                f"free body would ({math.degrees(free):.3f} deg)")
+    return None
+
+
+def assess(rec: Recording, i2: float, inertia: float | None = None) -> Verdict:
     """Compare the recording with the model: θ̈2 = C2 / i2 with the body held, the body's
-    reaction against C2. ``i2`` is the wheel's inertia [kg m²]."""
+    reaction against C2. ``i2`` is the wheel's inertia [kg m²], ``inertia`` the body's about the
+    pivot [kg m²] (see :func:`not_held`). A body that moved without the pulse gets no sign
+    advice: both signs "unknown", ``held`` False."""
     expected = rec.torque_nm / i2
     t = np.asarray(rec.wheel_t)
     w = np.asarray(rec.wheel)
@@ -157,6 +223,10 @@ def assess(rec: Recording, i2: float) -> Verdict:
         advice.append(f"the wheel hardly moved ({ratio:.2f} of the model's acceleration): is "
                       "the drive enabled, and motor.torque_per_volt right?")
         return Verdict(accel, expected, ratio, deflection, "unknown", "unknown", tuple(advice))
+    moved = not_held(rec, inertia)
+    if moved is not None:
+        return Verdict(accel, expected, ratio, deflection, "unknown", "unknown",
+                       (f"{NOT_HELD} ({moved})",), held=False)
     wheel_with_torque = ratio > 0
     if body_known:
         assert deflection is not None
@@ -194,6 +264,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the pulse's length, and the braking pulse's (default 0.2 s)")
     p.add_argument("--yes", action="store_true",
                    help="the pendulum is held: do not ask")
+    p.epilog = ("A body that moves without the pulse (drifts, falls) is 'not held': no sign "
+                "advice, exit 1.")
     p.set_defaults(func=main)
 
 
@@ -209,12 +281,22 @@ def main(args: argparse.Namespace) -> int:
         if not sys.stdin.isatty():
             raise UsageError("gpcd jog: hold the pendulum, then confirm with --yes "
                              "(stdin is not a terminal)")
-        input("Hold the pendulum (lightly, near upright) and press Enter; Ctrl-C aborts. ")
+        try:
+            answer = input("Hold the pendulum (lightly, near upright), then press Enter "
+                           "(n aborts): ")
+        except EOFError:
+            answer = "n"
+        if answer.strip().lower() not in ("", "y", "yes"):
+            print("gpcd jog: aborted, the motor was not driven", file=sys.stderr)
+            return EXIT_FAILURE
     verdict = jog(config, args.torque_nm, args.pulse_s)
     if args.json:
         print_json({"torque_nm": args.torque_nm, "pulse_s": args.pulse_s, **asdict(verdict)})
     else:
         print(describe(verdict, args.torque_nm, args.pulse_s))
+    if not verdict.held:
+        print(f"gpcd jog: {NOT_HELD}", file=sys.stderr)
+        return EXIT_FAILURE
     if not verdict.ok:
         print(f"gpcd jog: encoder.sign {verdict.encoder_sign}, motor.sign "
               f"{verdict.motor_sign}", file=sys.stderr)
@@ -243,7 +325,7 @@ def jog(config: Config, torque_nm: float, pulse_s: float) -> Verdict:
             d.close()
     if rec.fault is not None:
         raise RuntimeFailure(f"jog stopped at zero torque: {rec.fault}")
-    return assess(rec, config.plant.i2)
+    return assess(rec, config.plant.i2, config.plant.inertia)
 
 
 def _sleep_until(deadline_ns: int) -> None:
@@ -254,6 +336,9 @@ def _sleep_until(deadline_ns: int) -> None:
 
 def describe(v: Verdict, torque_nm: float, pulse_s: float) -> str:
     body = "none seen" if v.body_deflection_deg is None else f"{v.body_deflection_deg:+.3f} deg"
+    if not v.held:
+        return "\n".join([f"jog: {torque_nm:+.3f} N m for {pulse_s:.2f} s: the body moved "
+                          "without the pulse, no sign advice", *(f"  - {a}" for a in v.advice)])
     lines = [
         f"jog: {torque_nm:+.3f} N m for {pulse_s:.2f} s, then {-torque_nm:+.3f} N m to stop "
         "the wheel",
