@@ -252,7 +252,7 @@ def test_jog_aborts_on_n_at_the_prompt(capsys: pytest.CaptureFixture[str],
     monkeypatch.setattr(sys, "stdin", Terminal())
     monkeypatch.setattr(jog_command, "jog", lambda *a: driven.append(a))
     for answer in ("n", "no", "N"):
-        monkeypatch.setattr("builtins.input", lambda prompt: answer)
+        monkeypatch.setattr("builtins.input", lambda prompt, a=answer: a)
         assert gpcd_main(["jog"]) == 1
         assert "aborted" in capsys.readouterr().err
     assert driven == []  # the drivers were never opened: the motor was never driven

@@ -126,3 +126,59 @@ def test_a_directory_as_run(tmp_path: Path, cli: Cli) -> None:
 
 def test_output_is_required(runs: list[Path], cli: Cli) -> None:
     one_line_refusal(cli(["plot", runs[0]]), "-o")
+
+
+def test_the_output_format_is_checked_before_matplotlib_loads(runs: list[Path],
+                                                              tmp_path: Path) -> None:
+    """``-o fig.xyz`` and a swapped ``-o run.csv``: exit 2 naming the formats, no matplotlib."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from gpcd.cli import main; s = main(sys.argv[1:]); "
+            "assert 'matplotlib' not in sys.modules, 'matplotlib loaded'; sys.exit(s)")
+    for output in (tmp_path / "fig.xyz", runs[1], tmp_path / "fig"):
+        before = runs[1].read_bytes()
+        r = subprocess.run([sys.executable, "-c", code, "plot", str(runs[0]), "-o", str(output)],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, r.stderr
+        assert r.stderr.count("\n") == 1 and "png, pdf, svg" in r.stderr, r.stderr
+        assert "Traceback" not in r.stderr
+        assert runs[1].read_bytes() == before
+        assert not (tmp_path / "fig.xyz").exists()
+
+
+def test_other_formats_by_suffix(runs: list[Path], tmp_path: Path, cli: Cli) -> None:
+    out = tmp_path / "fig.svg"
+    assert cli(["plot", runs[0], "-o", out]).status == 0
+    assert out.read_text().lstrip().startswith("<?xml")
+
+
+def test_panels_say_estimate_show_the_truth_and_mark_the_voltage_limit(runs: list[Path]
+                                                                       ) -> None:
+    import matplotlib.pyplot as plt
+
+    from gpcd.plot import figure
+
+    run = read_run(runs[0])
+    assert "theta1_dot_true" in run
+    fig = figure([run], ["nominal"], voltage_limit=10.0)
+    try:
+        velocity, voltage = fig.axes[1], fig.axes[3]
+        assert "estimat" in velocity.get_title(loc="left")
+        labels = [line.get_label() for line in velocity.get_lines()]
+        assert labels == ["nominal", "nominal, true"]
+        true_y = velocity.get_lines()[1].get_ydata()
+        assert list(true_y) == pytest.approx(list(180 / 3.141592653589793
+                                                  * run["theta1_dot_true"]))
+        levels = sorted(float(line.get_ydata()[0]) for line in voltage.get_lines()[1:])
+        assert levels == [-10.0, 10.0]
+    finally:
+        plt.close(fig)
+    # A CSV without the truth (a rig's): the estimate alone.
+    bare = {k: v for k, v in run.items() if not k.endswith("_true")}
+    fig = figure([bare], ["rig"])
+    try:
+        assert [line.get_label() for line in fig.axes[1].get_lines()] == ["rig"]
+        assert len(fig.axes[3].get_lines()) == 1
+    finally:
+        plt.close(fig)
