@@ -6,6 +6,7 @@ first safety fault (a fall is a result, not an error). Paper §4's scenarios are
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -44,16 +45,28 @@ class SimSummary:
 
 @dataclass
 class SimRun:
-    """A finished run: its summary and its telemetry as columns (name → array)."""
+    """A finished run: its summary and, when kept, its telemetry as columns (name → array)."""
 
     summary: SimSummary
     columns: dict[str, np.ndarray]
 
 
-def run(config: Config, duration_s: float, out: str | Path | None = None) -> SimRun:
-    """Simulate ``duration_s`` [s] of ``config``; write ``out`` CSV.
+CHUNK = 1024
+"""Rows of the telemetry ring: the summary takes them in, and ``--out`` writes them, each time
+the ring fills, so a run of any length holds this many rows, not one per cycle."""
 
-    Every driver of ``config`` must be ``kind: sim``, else :class:`ConfigError` by dotted key.
+Progress = Callable[[int, int], None]
+"""Called between chunks with (cycles done, cycles planned)."""
+
+
+def run(config: Config, duration_s: float, out: str | Path | None = None, *,
+        keep_columns: bool = True, progress: Progress | None = None) -> SimRun:
+    """Simulate ``duration_s`` [s] of ``config``; write ``out`` CSV as the rows are produced.
+
+    The summary is computed as the run goes, in bounded memory; ``keep_columns`` (the library's
+    default) also keeps every row for :attr:`SimRun.columns`, which ``gpcd simulate`` does not,
+    so its memory does not grow with the duration. Every driver of ``config`` must be
+    ``kind: sim``, else :class:`ConfigError` by dotted key.
     """
     for role in ROLES:
         spec = config.drivers.spec(role)
@@ -61,14 +74,20 @@ def run(config: Config, duration_s: float, out: str | Path | None = None) -> Sim
             # A dry-run motor would leave the plant undriven; a real driver has no plant.
             raise ConfigError(config.source, f"drivers.{role}.kind",
                               f"gpcd simulate needs kind: sim, not {spec.kind!r}")
+    if out is not None:
+        folder = Path(out).parent
+        if not folder.is_dir():
+            # As gpcd plot: a typo in a folder name is refused, not created.
+            raise ConfigError(str(out), "", f"cannot write: no such folder {str(folder)!r}")
     gain = gain_for(config)
     clock = VirtualClock()
     drivers = build_all(DriverContext(config, clock))
     supervisor = Supervisor(armed=True)
     step = make_step(config, gain, supervisor)
-    period_ns = round(config.controller.period_s * 1e9)
-    n = max(1, round(duration_s / config.controller.period_s))
-    ring = TelemetryRing(n, with_truth=True)
+    period_s = config.controller.period_s
+    period_ns = round(period_s * 1e9)
+    n = max(1, round(duration_s / period_s))
+    ring = TelemetryRing(min(n, CHUNK), with_truth=True)
     writer = None
     if out is not None:
         # Opened before the run, so a bad path is refused at once, not after the simulation.
@@ -76,49 +95,107 @@ def run(config: Config, duration_s: float, out: str | Path | None = None) -> Sim
             writer = CsvWriter(out, ring)
         except OSError as exc:
             raise ConfigError(str(out), "", f"cannot write: {exc.strerror or exc}") from None
+    summary = _Summary(ring, period_s, keep_columns)
     cycle = Cycle(drivers, step, config.motor.torque_per_volt, ring)
     step.reset(clock())
     start = clock()
-    for k in range(n):
-        deadline = start + k * period_ns
-        clock.sleep_until(deadline)
-        cycle.control(deadline)
-        cycle.record(k, (deadline - start) * 1e-9, 0.0, 0.0)
-        if supervisor.state == FAULT:
-            break
-    if writer is not None:
-        writer.close()
-    columns = _columns(ring)
-    return SimRun(_summarise(columns, config.controller.period_s, supervisor.fault_reason),
-                  columns)
+    try:
+        for first in range(0, n, ring.capacity):
+            for k in range(first, min(n, first + ring.capacity)):
+                deadline = start + k * period_ns
+                clock.sleep_until(deadline)
+                cycle.control(deadline)
+                cycle.record(k, (deadline - start) * 1e-9, 0.0, 0.0)
+                if supervisor.state == FAULT:
+                    break
+            summary.take()
+            if writer is not None:
+                writer.drain()
+            if supervisor.state == FAULT:
+                break
+            if progress is not None:
+                progress(ring.written, n)
+    finally:
+        if writer is not None:
+            writer.close()  # the rows of an interrupted run are kept
+    return SimRun(summary.result(supervisor.fault_reason), summary.columns())
 
 
-def _columns(ring: TelemetryRing) -> dict[str, np.ndarray]:
-    rows = np.asarray(ring.slots[:ring.written * ring.width]).reshape(ring.written, ring.width)
-    return {name: rows[:, j] for j, name in enumerate(ring.columns)}
+class _Summary:
+    """The figures of :class:`SimSummary`, taken in from the ring a chunk at a time: running
+    maxima, the last row outside the settled band, and the last second's tilts."""
 
+    def __init__(self, ring: TelemetryRing, period_s: float, keep_columns: bool) -> None:
+        self.ring = ring
+        self.period_s = period_s
+        self.index = {name: j for j, name in enumerate(ring.columns)}
+        self.taken = 0
+        self.peak_torque = 0.0
+        self.peak_wheel = 0.0
+        self.last_outside: int | None = None
+        """The last row with |θ1| > SETTLED_DEG."""
+        self.settle_after: float | None = None
+        """t [s] of the row after :attr:`last_outside`."""
+        # The last second's rows: at most one second of cycles, plus the one on its edge.
+        self.tail_rows = int(1.0 / period_s) + 2
+        self.tail_t = np.empty(0)
+        self.tail_tilt = np.empty(0)
+        self.final_theta1 = 0.0
+        self.kept: list[np.ndarray] | None = [] if keep_columns else None
 
-def _summarise(c: dict[str, np.ndarray], period_s: float, fault: str | None) -> SimSummary:
-    t = c["t"]
-    tilt = np.degrees(np.abs(c["theta1_true"]))
-    outside = np.nonzero(tilt > SETTLED_DEG)[0]
-    if outside.size == 0:
-        settling: float | None = 0.0
-    elif outside[-1] + 1 < t.size:
-        settling = float(t[outside[-1] + 1])
-    else:
-        settling = None
-    last_second = t >= t[-1] - 1.0 + 0.5 * period_s
-    stable = fault is None and bool(np.max(tilt[last_second]) <= SETTLED_DEG)
-    return SimSummary(
-        stable=stable,
-        final_tilt_deg=float(np.degrees(c["theta1_true"][-1])),
-        settling_time_s=settling,
-        peak_torque_nm=float(np.max(np.abs(c["u"]))),
-        peak_wheel_speed_rad_s=float(np.max(np.abs(c["theta2_dot_true"]))),
-        steps=int(t.size),
-        fault=fault,
-    )
+    def take(self) -> None:
+        """Take in the rows put since the last call (all still in the ring)."""
+        ring = self.ring
+        count = ring.written - self.taken
+        if count <= 0:
+            return
+        first = self.taken % ring.capacity
+        rows = np.asarray(ring.slots[first * ring.width:(first + count) * ring.width]
+                          ).reshape(count, ring.width)
+        if self.kept is not None:
+            self.kept.append(rows)
+        ix = self.index
+        t, theta1 = rows[:, ix["t"]], rows[:, ix["theta1_true"]]
+        tilt = np.degrees(np.abs(theta1))
+        outside = np.nonzero(tilt > SETTLED_DEG)[0]
+        if self.last_outside is not None and self.last_outside == self.taken - 1:
+            self.settle_after = float(t[0])  # the previous chunk ended outside
+        if outside.size:
+            self.last_outside = self.taken + int(outside[-1])
+            self.settle_after = float(t[outside[-1] + 1]) if outside[-1] + 1 < count else None
+        self.peak_torque = max(self.peak_torque, float(np.max(np.abs(rows[:, ix["u"]]))))
+        self.peak_wheel = max(self.peak_wheel,
+                              float(np.max(np.abs(rows[:, ix["theta2_dot_true"]]))))
+        self.tail_t = np.concatenate((self.tail_t, t))[-self.tail_rows:]
+        self.tail_tilt = np.concatenate((self.tail_tilt, tilt))[-self.tail_rows:]
+        self.final_theta1 = float(theta1[-1])
+        self.taken = ring.written
+
+    def result(self, fault: str | None) -> SimSummary:
+        self.take()
+        if self.last_outside is None:
+            settling: float | None = 0.0
+        else:
+            settling = self.settle_after if self.last_outside + 1 < self.taken else None
+        t = self.tail_t
+        last_second = t >= t[-1] - 1.0 + 0.5 * self.period_s
+        stable = fault is None and bool(np.max(self.tail_tilt[last_second]) <= SETTLED_DEG)
+        return SimSummary(
+            stable=stable,
+            final_tilt_deg=float(np.degrees(self.final_theta1)),
+            settling_time_s=settling,
+            peak_torque_nm=self.peak_torque,
+            peak_wheel_speed_rad_s=self.peak_wheel,
+            steps=self.taken,
+            fault=fault,
+        )
+
+    def columns(self) -> dict[str, np.ndarray]:
+        """Every row as columns when kept, else none."""
+        if not self.kept:
+            return {}
+        rows = np.concatenate(self.kept)
+        return {name: rows[:, j] for name, j in self.index.items()}
 
 
 def describe(summary: SimSummary) -> str:

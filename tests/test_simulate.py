@@ -256,3 +256,89 @@ def test_small_tilt_follows_the_linear_closed_loop() -> None:
     np.testing.assert_allclose(r.columns["theta1_true"], theta1, rtol=0, atol=2e-5 * scale)
     np.testing.assert_allclose(r.columns["u"], torque, rtol=0,
                                atol=2e-5 * float(np.max(np.abs(torque))))
+
+
+@pytest.mark.parametrize("chunk", [1, 7, 100, 1000])
+def test_the_online_summary_does_not_depend_on_the_chunk(chunk: int,
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """The summary is taken in a chunk of rows at a time; any chunk gives the figures of one
+    chunk holding the whole run — settled, a last second that is not, a fall, a push at the end."""
+    import gpcd.simulate
+
+    cases = [(5.0, "", ""), (1.5, "", ""), (3.0, "initial_tilt_deg: 30", ""),
+             (2.0, "disturbances: [{kind: impulse, start_s: 1.98, duration_s: 0.02, "
+                   "torque_nm: 3}]", "")]
+    for duration, sim, other in cases:
+        whole = simulate(duration, sim, other)
+        monkeypatch.setattr(gpcd.simulate, "CHUNK", chunk)
+        chunked = simulate(duration, sim, other)
+        monkeypatch.undo()
+        assert chunked.summary == whole.summary, (duration, sim)
+        for name, column in whole.columns.items():
+            np.testing.assert_array_equal(chunked.columns[name], column)
+
+
+def test_memory_does_not_grow_with_the_duration(tmp_path: Path) -> None:
+    """``gpcd simulate`` keeps no row per cycle: 100 000 cycles peak at the memory of 1000
+    (a ring of every cycle would add about 14 MB); --out is written as the run goes."""
+    import subprocess
+    import sys
+
+    code = ("import resource, sys; from gpcd.cli import main; s = main(sys.argv[1:]); "
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss); sys.exit(s)")
+    config = tmp_path / "ideal.yaml"
+    config.write_text("sim: {sensors: ideal}\n")
+    peaks = []
+    for duration in ("10", "1000"):
+        out = tmp_path / f"run{duration}.csv"
+        r = subprocess.run([sys.executable, "-c", code, "simulate", "--duration", duration,
+                            "--config", str(config), "--out", str(out)],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        peaks.append(int(r.stdout.split()[-1]))  # KiB
+        assert sum(1 for _ in out.open()) == round(float(duration) / 0.01) + 1
+    assert peaks[1] - peaks[0] < 4_000, peaks
+
+
+def test_an_interrupted_run_keeps_its_rows(tmp_path: Path) -> None:
+    """Ctrl-C in the middle of a run: the CSV holds every row of the chunks done."""
+    out = tmp_path / "run.csv"
+    seen: list[int] = []
+
+    def interrupt(done: int, total: int) -> None:
+        seen.append(done)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(parse("sim: {sensors: ideal}\n", "<test>"), 100.0, out, keep_columns=False,
+            progress=interrupt)
+    rows = out.read_text("ascii").splitlines()
+    assert len(rows) == 1 + seen[-1] and seen[-1] < 10_000
+    assert rows[-1].startswith(f"{seen[-1] - 1},")
+
+
+def test_out_into_a_missing_folder_is_refused(cli: Cli, tmp_path: Path) -> None:
+    """As ``gpcd plot``: a missing folder is a typo, not a folder to create."""
+    out = tmp_path / "no" / "such" / "run.csv"
+    r = cli(["simulate", "--duration", "1", "--out", out, "--json"])
+    assert r.status == 2 and r.out == ""
+    assert r.err.count("\n") == 1 and f"{out}: cannot write" in r.err
+    assert "Traceback" not in r.err and "Error" not in r.err
+    assert not (tmp_path / "no").exists()
+
+
+def test_a_long_run_shows_its_progress_on_stderr_only(cli: Cli,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    import gpcd.commands.simulate as command
+
+    r = cli(["simulate", "--duration", "30", "--json"])
+    assert r.status == 0 and r.err == ""  # a short run: no progress
+    monkeypatch.setattr(command, "PROGRESS_AFTER_S", 0.0)
+    monkeypatch.setattr(command, "PROGRESS_EVERY_S", (0.0, 0.0))
+    r = cli(["simulate", "--duration", "30", "--json"])
+    assert r.status == 0
+    assert json.loads(r.out)["steps"] == 3000  # stdout: the JSON alone
+    lines = r.err.splitlines()
+    assert len(lines) == 3 and lines[0].startswith("gpcd simulate:  34.1 % (10 of 30 s")
+    assert lines[-1].startswith("gpcd simulate: 100.0 % (30 of 30 s")
