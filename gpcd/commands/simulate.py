@@ -45,8 +45,9 @@ class ProgressLine:
             return
         self.next = now + self.every_s
         self.shown = True
-        line = (f"gpcd simulate: {100.0 * done / total:5.1f} % ({done * self.duration_s / total:.0f}"
-                f" of {self.duration_s:g} s simulated, {now - self.start:.0f} s)")
+        simulated_s = done * self.duration_s / total
+        line = (f"gpcd simulate: {100.0 * done / total:5.1f} % ({simulated_s:.0f} of "
+                f"{self.duration_s:g} s simulated, {now - self.start:.0f} s)")
         sys.stderr.write(f"\r{line}" if self.tty else f"{line}\n")
         sys.stderr.flush()
 
