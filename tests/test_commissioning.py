@@ -256,3 +256,18 @@ def test_jog_aborts_on_n_at_the_prompt(capsys: pytest.CaptureFixture[str],
         assert gpcd_main(["jog"]) == 1
         assert "aborted" in capsys.readouterr().err
     assert driven == []  # the drivers were never opened: the motor was never driven
+
+
+def test_probe_into_a_closed_pipe_ends_quietly() -> None:
+    """``gpcd probe | head -1``: the reader goes away after one line; probe ends at its next
+    line, exit 0, nothing on stderr (no traceback, no "Broken pipe")."""
+    proc = subprocess.Popen([*GPCD, "probe", "--duration", "10"], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    assert proc.stdout is not None and proc.stderr is not None
+    first = proc.stdout.readline()
+    proc.stdout.close()
+    started = time.monotonic()
+    status = proc.wait(timeout=20)
+    assert first.startswith("t ") and "theta1" in first
+    assert status == 0 and proc.stderr.read() == ""
+    assert time.monotonic() - started < 5.0  # at the next line, not after --duration

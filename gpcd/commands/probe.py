@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, field
@@ -115,6 +116,16 @@ def _line(t_s: float, stats: dict[str, SensorStats], sensors: dict[str, Driver])
 
 
 def main(args: argparse.Namespace) -> int:
+    try:
+        return _main(args)
+    except BrokenPipeError:
+        # The reader went away (``gpcd probe | head -1``): the sensors are closed, and what it
+        # read was all it wanted. Stdout goes to /dev/null so the exit's flush stays quiet.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
+
+
+def _main(args: argparse.Namespace) -> int:
     config = config_of(args)
     stats = probe(config, args.duration, live=not args.json)
     if args.json:
