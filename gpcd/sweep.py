@@ -12,10 +12,12 @@ index alone, so a sweep reproduces exactly whatever the executor, the worker cou
 from __future__ import annotations
 
 import csv
+import ctypes
 import math
 import os
+import signal
 from collections.abc import Callable, Sequence
-from concurrent.futures import Executor, ProcessPoolExecutor
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
@@ -30,11 +32,25 @@ PARAMETERS: dict[str, str] = {
     "initial_tilt_deg": "the starting tilt [deg] (sim.initial_tilt_deg; engage window widened)",
     "torque_limit_nm": "the torque limit [N m] (motor.voltage_limit; the sim drive's current too)",
     "period_s": "the sampling period T [s] (controller.period_s)",
-    "horizon": "N = Np = Nu (controller.horizon, rounded to an integer)",
+    "horizon": "N = Np = Nu (controller.horizon, an integer)",
     "lambda": "the control-increment weight λ (controller.lambda)",
     "bias_deg": "the sim inclinometer's mounting bias [deg] (realistic sensors)",
 }
 """The parameters a sweep can vary, with what each sets."""
+
+INTEGERS = frozenset({"horizon"})
+"""Parameters that take whole numbers only: a grid value between two is refused, not rounded."""
+
+LABELS: dict[str, str] = {
+    "inertia_error": "inertia error ΔI (fraction of I)",
+    "initial_tilt_deg": "initial tilt θ1(0) [deg]",
+    "torque_limit_nm": "torque limit [N m]",
+    "period_s": "sampling period T [s]",
+    "horizon": "horizon N [steps]",
+    "lambda": "control-increment weight λ",
+    "bias_deg": "inclinometer bias [deg]",
+}
+"""Axis labels of the heat map, with units."""
 
 GAIN_REFUSED = "gain refused"
 
@@ -82,6 +98,11 @@ def parse_axis(text: str) -> Axis:
         raise SweepError(f"{text!r}: bad grid {spec!r}") from None
     if not values or not all(math.isfinite(v) for v in values):
         raise SweepError(f"{text!r}: the grid must be finite numbers")
+    if name in INTEGERS:
+        fractional = [v for v in values if v != round(v)]
+        if fractional:
+            raise SweepError(f"{text!r}: {name} takes whole numbers, not {fractional[0]:g} "
+                             "(choose START:STOP:COUNT with a whole step)")
     low, high = BOUNDS.get(name, (-math.inf, math.inf))
     outside = [v for v in values if not low < v <= high]
     if outside:
@@ -109,7 +130,7 @@ def apply(config: Config, name: str, value: float) -> Config:
     if name == "period_s":
         return replace(config, controller=replace(config.controller, period_s=value))
     if name == "horizon":
-        return replace(config, controller=replace(config.controller, horizon=max(1, round(value))))
+        return replace(config, controller=replace(config.controller, horizon=int(value)))
     if name == "lambda":
         return replace(config, controller=replace(config.controller, lambda_=value))
     if name == "bias_deg":
@@ -150,7 +171,7 @@ def simulate_point(base: Config, x_name: str, y_name: str, duration_s: float, in
     seed = point_seed(base.sim.seed, index)
     config = replace(config, sim=replace(config.sim, seed=seed))
     try:
-        s = simulate.run(config, duration_s).summary
+        s = simulate.run(config, duration_s, keep_columns=False).summary
     except GainRefused:
         # a point whose gain the design refuses is a result of the sweep, not an error
         return Point(index, x, y, seed, False, GAIN_REFUSED, None, math.nan, math.nan, math.nan)
@@ -176,6 +197,31 @@ def limit_blas_threads() -> None:
         _BLAS_LIMITED.append(True)
 
 
+PR_SET_PDEATHSIG = 1
+"""prctl(2): the signal a process gets when its parent ends (Linux)."""
+
+
+def init_worker(parent_pid: int) -> None:
+    """A pool worker's set-up: end with the parent, leave Ctrl-C to it, one BLAS thread.
+
+    SIGTERM (from the parent's death or its :func:`_end_workers`) ends the worker outright.
+
+    A worker otherwise outlives a parent killed by SIGTERM or SIGKILL (reparented to PID 1,
+    holding the caller's pipes); Ctrl-C reaches the whole process group, and the parent, not each
+    worker, decides what an interrupted sweep keeps.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler, forked with it
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass  # not Linux: the parent's own handler still ends the pool
+    if os.getppid() != parent_pid:
+        os._exit(1)  # the parent ended before prctl took effect
+    limit_blas_threads()
+
+
 def run_chunk(text: str, source: str, x_name: str, y_name: str, duration_s: float,
               items: Sequence[tuple[int, float, float]], caller_pid: int = 0) -> list[Point]:
     """Run a chunk of points in a worker; the parsed config is kept per process.
@@ -194,7 +240,8 @@ def run_chunk(text: str, source: str, x_name: str, y_name: str, duration_s: floa
 
 @dataclass
 class SweepResult:
-    """The grid (row-major: index = iy · len(x) + ix) and its points."""
+    """The grid (row-major: index = iy · len(x) + ix) and its points (all of them, unless the
+    sweep was interrupted: see :class:`SweepInterrupted`)."""
 
     x: Axis
     y: Axis
@@ -241,6 +288,16 @@ class SweepResult:
                 "stable_box": box, "by_y": rows, "static_bound_deg": self.static_bound_deg}
 
 
+class SweepInterrupted(Exception):
+    """SIGINT (or a SIGTERM the caller turned into KeyboardInterrupt) stopped the sweep; the pool
+    is ended and :attr:`result` holds the points finished by then."""
+
+    def __init__(self, result: SweepResult, total: int) -> None:
+        super().__init__(f"interrupted after {len(result.points)} of {total} points")
+        self.result = result
+        self.total = total
+
+
 def static_bound_deg(config: Config) -> float:
     """asin(τ_max / m̄l g) [deg]: beyond this tilt gravity outweighs the wheel at any speed."""
     limit = config.motor.torque_limit_nm
@@ -272,11 +329,14 @@ def run_sweep(text: str, source: str, x: Axis, y: Axis, duration_s: float, *,
     size = max(1, math.ceil(len(items) / (n_workers * chunks_per_worker)))
     chunks = [items[i:i + size] for i in range(0, len(items), size)]
     own = executor is None
-    pool: Executor = ProcessPoolExecutor(max_workers=n_workers) if own else executor  # type: ignore[assignment]
+    pool: Executor = (ProcessPoolExecutor(max_workers=n_workers, initializer=init_worker,
+                                          initargs=(os.getpid(),))
+                      if own else executor)  # type: ignore[assignment]
     points: list[Point | None] = [None] * len(items)
     done = 0
+    interrupted = False
+    futures: list[Future[list[Point]]] = []
     try:
-        from concurrent.futures import as_completed
 
         futures = [pool.submit(run_chunk, text, source, x.name, y.name, duration_s, chunk,
                                os.getpid()) for chunk in chunks]
@@ -286,52 +346,121 @@ def run_sweep(text: str, source: str, x: Axis, y: Axis, duration_s: float, *,
                 done += 1
             if progress is not None:
                 progress(done, len(items))
+    except KeyboardInterrupt:
+        interrupted = True
+        if not own:
+            for future in futures:
+                future.cancel()
     finally:
-        if own:
+        if own and interrupted:
+            # Not cancelled first: the pool's manager thread, finding its workers gone, fails
+            # every pending future itself (and raises on one already cancelled, Python 3.11).
+            _end_workers(pool)  # type: ignore[arg-type]
+            pool.shutdown(wait=True)
+        elif own:
             pool.shutdown(cancel_futures=True)
     bound = None if "torque_limit_nm" in (x.name, y.name) else static_bound_deg(base)
-    return SweepResult(x, y, [p for p in points if p is not None], duration_s, bound,
-                       base.plant.ml * base.plant.g)
+    result = SweepResult(x, y, [p for p in points if p is not None], duration_s, bound,
+                         base.plant.ml * base.plant.g)
+    if interrupted:
+        raise SweepInterrupted(result, len(items))
+    return result
+
+
+def _end_workers(pool: ProcessPoolExecutor) -> None:
+    """Terminate a process pool's workers at once (their running chunks are dropped)."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join(timeout=5.0)
+
+
+OUTCOMES: tuple[tuple[str, str], ...] = (
+    ("up, unsettled", "#d9d9d9"),
+    ("fell", "#404040"),
+    ("wheel overspeed", "#d95f02"),
+    ("gain refused", "#7570b3"),
+    ("other fault", "#e7298a"),
+)
+"""The categories of a point that is not stable, in code order, with their colours."""
+
+
+def outcome(p: Point) -> int | None:
+    """The index in :data:`OUTCOMES` of an unstable point, None for a stable one."""
+    if p.stable:
+        return None
+    if p.fault is None:
+        return 0
+    if p.fault.startswith("tilt"):
+        return 1
+    if p.fault.startswith("wheel speed"):
+        return 2
+    if p.fault == GAIN_REFUSED:
+        return 3
+    return 4
 
 
 def plot_maps(results: Sequence[SweepResult], titles: Sequence[str], path: str | Path,
               suptitle: str | None = None) -> None:
-    """Heat maps side by side — settling time where stable, dark grey where the pendulum fell,
-    light grey where it stayed up without settling within 0.5° — with the static bound
-    asin(τ_max / m̄l g) drawn on a tilt axis. Needs the ``plot`` extra (matplotlib)."""
+    """Save :func:`map_figure` to ``path``. Needs the ``plot`` extra (matplotlib)."""
+    import matplotlib.pyplot as plt
+
+    fig = map_figure(results, titles, suptitle)
+    try:
+        fig.savefig(path, dpi=110)
+    finally:
+        plt.close(fig)
+
+
+def map_figure(results: Sequence[SweepResult], titles: Sequence[str],
+               suptitle: str | None = None) -> Any:
+    """Heat maps side by side: settling time where stable; elsewhere a colour per
+    :data:`OUTCOMES` (unsettled, fell, wheel overspeed, gain refused, other fault), named in a
+    legend drawn with the cells' own colours; the static bound asin(τ_max / m̄l g) on a tilt
+    axis; axes labelled with units (:data:`LABELS`)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.patches import Patch
 
-    fig, axes = plt.subplots(1, len(results), figsize=(5.2 * len(results), 4.4), squeeze=False,
+    colours = [c for _, c in OUTCOMES]
+    cmap = ListedColormap(colours)
+    norm = BoundaryNorm(np.arange(len(OUTCOMES) + 1) - 0.5, len(OUTCOMES))
+    fig, axes = plt.subplots(1, len(results), figsize=(5.2 * len(results), 4.6), squeeze=False,
                              constrained_layout=True)
     image = None
+    seen: set[int] = set()
     for ax, r, title in zip(axes[0], results, titles):
         xs, ys = np.array(r.x.values), np.array(r.y.values)
+        shape = (len(ys), len(xs))
         settle = np.array([p.settling_time_s if p.stable and p.settling_time_s is not None
-                           else np.nan for p in r.points]).reshape(len(ys), len(xs))
-        # Not stable: dark where it fell (a fault), light where it stayed up but unsettled.
-        fell = np.array([p.fault is not None for p in r.points]).reshape(len(ys), len(xs))
-        shade = np.where(r.stable_grid(), np.nan, np.where(fell, 0.55, 0.2))
-        ax.pcolormesh(_edges(xs), _edges(ys), shade, cmap="Greys", vmin=0.0, vmax=1.0,
-                      shading="flat")
+                           else np.nan for p in r.points]).reshape(shape)
+        codes = [outcome(p) for p in r.points]
+        seen.update(c for c in codes if c is not None)
+        kind = np.array([np.nan if c is None else c for c in codes], dtype=float).reshape(shape)
+        ax.pcolormesh(_edges(xs), _edges(ys), kind, cmap=cmap, norm=norm, shading="flat")
         image = ax.pcolormesh(_edges(xs), _edges(ys), settle, cmap="viridis", shading="flat",
                               vmin=0.0, vmax=r.duration_s)
         _bound(ax, r)
         ax.set_xlim(_edges(xs)[[0, -1]])
         ax.set_ylim(_edges(ys)[[0, -1]])
-        ax.set_xlabel(r.x.name)
-        ax.set_ylabel(r.y.name)
-        ax.set_title(f"{title}: {int(r.stable_grid().sum())} stable, {int(fell.sum())} fell"
-                     f" of {len(r.points)}", fontsize=10)
+        ax.set_xlabel(LABELS.get(r.x.name, r.x.name))
+        ax.set_ylabel(LABELS.get(r.y.name, r.y.name))
+        fell, over = codes.count(1), codes.count(2)
+        ax.set_title(f"{title}: {int(r.stable_grid().sum())} stable, {fell} fell, {over} wheel "
+                     f"overspeed of {len(r.points)}", fontsize=10)
     if image is not None:
-        fig.colorbar(image, ax=list(axes[0]),
-                     label="settling time [s]; grey: up, unsettled; dark: fell")
+        fig.colorbar(image, ax=list(axes[0]), label="settling time [s] (stable points)")
+    if seen:
+        fig.legend(handles=[Patch(facecolor=OUTCOMES[i][1], edgecolor="none",
+                                  label=OUTCOMES[i][0]) for i in sorted(seen)],
+                   loc="outside lower center", ncols=len(seen), fontsize=8, frameon=False)
     if suptitle:
         fig.suptitle(suptitle)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig
 
 
 def _edges(values: np.ndarray) -> np.ndarray:
@@ -359,4 +488,6 @@ def _bound(ax: Any, r: SweepResult) -> None:
             line = ax.axvline if tilt_is_x else ax.axhline
             line(sign * r.static_bound_deg, color="r", ls="--", lw=1.2,
                  label=f"asin(τ/m̄l g) = {r.static_bound_deg:.1f}°" if sign > 0 else None)
+    else:
+        return
     ax.legend(loc="lower right", fontsize=8)

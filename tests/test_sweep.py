@@ -7,6 +7,7 @@ import math
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -152,3 +153,156 @@ def test_a_config_on_real_drivers_is_an_error_not_a_refused_gain(tmp_path: Path)
     with ThreadPoolExecutor(1) as pool, pytest.raises(ConfigError, match="kind: sim"):
         run_sweep(rig, "rig.yaml", parse_axis("lambda=40"), parse_axis("horizon=40"), 1.0,
                   executor=pool, workers=1)
+
+
+def test_integer_parameters_refuse_fractional_values(capsys: pytest.CaptureFixture[str]
+                                                     ) -> None:
+    """``horizon=1.5:40:3`` would run N = 2 and 21 while reporting 1.5 and 20.75: refused."""
+    for bad in ("horizon=1.5:40:3", "horizon=20,40.5"):
+        with pytest.raises(SweepError, match="horizon takes whole numbers"):
+            parse_axis(bad)
+    assert parse_axis("horizon=10:40:4").values == (10.0, 20.0, 30.0, 40.0)
+    assert main(["sweep", "--x", "horizon=1.5:40:3", "--y", "lambda=40", "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "horizon" in err and "1.5" in err
+    assert apply(parse("{}", "t"), "horizon", 20.0).controller.horizon == 20
+
+
+def test_a_wheel_overspeed_is_not_a_fall_on_the_map() -> None:
+    """The heat map: a category and a colour per outcome, the legend in the cells' colours, and
+    axes with units."""
+    pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_rgba
+
+    from gpcd.sweep import OUTCOMES, Point, SweepResult, map_figure, outcome
+
+    def point(i: int, stable: bool, fault: str | None) -> Point:
+        return Point(i, float(i), 0.0, 0, stable, fault, 1.0 if stable else None, 0.0, 0.0, 0.0)
+
+    faults = [None, "tilt 40.1 deg beyond max_tilt_deg 35 deg",
+              "wheel speed 1501 rad/s beyond max_wheel_speed_rad_s 1500 rad/s", GAIN_REFUSED,
+              "inclinometer silent for 0.05 s"]
+    points = [point(0, True, None)] + [point(i + 1, False, f) for i, f in enumerate(faults)]
+    assert [outcome(p) for p in points] == [None, 0, 1, 2, 3, 4]
+    assert OUTCOMES[1][0] == "fell" and OUTCOMES[2][0] == "wheel overspeed"
+    assert len({c for _, c in OUTCOMES}) == len(OUTCOMES)
+    r = SweepResult(Axis("initial_tilt_deg", tuple(float(i) for i in range(6))),
+                    Axis("inertia_error", (0.0,)), points, 2.0, None, 3.4)
+    fig = map_figure([r], ["gpc"])
+    try:
+        fig.canvas.draw()
+        ax = fig.axes[0]
+        assert ax.get_xlabel() == "initial tilt θ1(0) [deg]"
+        assert "[" in ax.get_xlabel() and "ΔI" in ax.get_ylabel()
+        cells = ax.collections[0].get_facecolors()  # the outcome layer, row-major
+        legend = {t.get_text(): h.get_facecolor()
+                  for t, h in zip(fig.legends[0].get_texts(), fig.legends[0].legend_handles)}
+        assert set(legend) == {name for name, _ in OUTCOMES}
+        for i, (name, colour) in enumerate(OUTCOMES):
+            assert tuple(cells[i + 1]) == pytest.approx(to_rgba(colour))
+            assert tuple(legend[name]) == pytest.approx(tuple(cells[i + 1]))
+        assert "1 fell, 1 wheel overspeed" in ax.get_title()
+    finally:
+        plt.close(fig)
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                kids.append(int(entry.name))
+    return kids
+
+
+def _reap(workers: list[int]) -> None:
+    """End workers a failing test left behind (by pid), so they do not outlive the run."""
+    import os
+    import signal
+
+    for w in workers:
+        if _alive(w):
+            os.kill(w, signal.SIGKILL)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _sweep_until_some_points(tmp_path: Path) -> tuple[Any, list[str], list[int]]:
+    """A 2-worker sweep of 64 points in a subprocess, once a few have finished."""
+    import signal
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    out = tmp_path / "points.csv"
+    proc = subprocess.Popen([sys.executable, "-m", "gpcd", "sweep", "--x",
+                             "initial_tilt_deg=0:30:8", "--y", "inertia_error=0:0.7:8",
+                             "--duration", "4", "--workers", "2", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            # Ctrl-C's default, even under a shell that ignores it in background
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    err: list[str] = []
+    assert proc.stderr is not None
+    threading.Thread(target=lambda: err.extend(iter(lambda: proc.stderr.read(1), "")),
+                     daemon=True).start()
+    deadline = time.monotonic() + 60
+    while "sweep " not in "".join(err) or "sweep 0/" in "".join(err).split("\r")[-1]:
+        assert proc.poll() is None and time.monotonic() < deadline, "".join(err)
+        time.sleep(0.05)
+    workers = _children(proc.pid)
+    assert len(workers) >= 2
+    return proc, err, workers
+
+
+@pytest.mark.parametrize("signame", ["SIGTERM", "SIGINT"])
+def test_a_signal_ends_the_workers_and_writes_the_finished_points(tmp_path: Path,
+                                                                  signame: str) -> None:
+    """SIGTERM (systemd, kill) or Ctrl-C: no worker survives the parent, the points finished
+    are written, exit 128 + the signal's number."""
+    import signal
+    import time
+
+    proc, err, workers = _sweep_until_some_points(tmp_path)
+    signum = getattr(signal, signame)
+    proc.send_signal(signum)
+    try:
+        assert proc.wait(timeout=30) == 128 + signum
+        time.sleep(0.2)
+        assert [w for w in workers if _alive(w)] == []
+    finally:
+        _reap(workers)
+    text = "".join(err)
+    assert "Traceback" not in text and "interrupted after" in text, text
+    rows = (tmp_path / "points.csv").read_text().splitlines()
+    finished = int(text.split("interrupted after ")[1].split()[0])
+    assert 1 <= finished < 64 and len(rows) == 1 + finished
+    assert rows[0].startswith("index,initial_tilt_deg,inertia_error")
+
+
+def test_a_killed_sweep_leaves_no_worker(tmp_path: Path) -> None:
+    """SIGKILL: no handler runs, yet the workers end with their parent (PR_SET_PDEATHSIG)."""
+    import signal
+    import time
+
+    proc, _, workers = _sweep_until_some_points(tmp_path)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=10)
+    deadline = time.monotonic() + 5
+    while any(_alive(w) for w in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    try:
+        assert [w for w in workers if _alive(w)] == []
+    finally:
+        _reap(workers)

@@ -4,10 +4,12 @@ a full nonlinear simulation (:mod:`gpcd.sweep`), on all cores or on a Dask clust
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from importlib import resources
 from pathlib import Path
+from types import FrameType
 
 from gpcd import sweep
 from gpcd.cli import (
@@ -25,7 +27,8 @@ from gpcd.config import DEFAULT_CONFIG
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     names = ", ".join(sweep.PARAMETERS)
     p = sub.add_parser("sweep", help="robustness map over two parameters",
-                       description=f"Parameters: {names}.")
+                       description=f"Parameters: {names}. Ctrl-C or SIGTERM ends the workers "
+                       "and writes the points finished to --out (exit 130 or 143).")
     add_common(p)
     p.add_argument("--x", required=True, metavar="NAME=A:B:N", help="first axis (columns)")
     p.add_argument("--y", required=True, metavar="NAME=A:B:N", help="second axis (rows)")
@@ -76,12 +79,31 @@ def main(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise RuntimeFailure(f"gpcd sweep: no Dask scheduler at {args.dask}: {exc}") from None
         executor = client.get_executor()
+    if args.out and not Path(args.out).resolve().parent.is_dir():
+        raise UsageError(f"gpcd sweep: --out {args.out}: no such folder")
+    terminated: list[int] = []
+
+    def on_sigterm(signum: int, frame: FrameType | None) -> None:
+        terminated.append(signum)
+        raise KeyboardInterrupt  # unwinds run_sweep, which ends its pool
+
+    previous = signal.signal(signal.SIGTERM, on_sigterm)
     try:
         result = sweep.run_sweep(text, config.source, x, y, args.duration, executor=executor,
                                  workers=args.workers, progress=progress)  # type: ignore[arg-type]
     except sweep.SweepError as exc:
         raise UsageError(f"gpcd sweep: {exc}") from None
+    except sweep.SweepInterrupted as stop:
+        if progress is not None:
+            sys.stderr.write("\n")
+        where = "none written (no --out)"
+        if args.out:
+            stop.result.write_csv(args.out)
+            where = f"written to {args.out}"
+        print(f"gpcd sweep: {stop}; the points finished are {where}", file=sys.stderr)
+        return 128 + (terminated[0] if terminated else signal.SIGINT)
     finally:
+        signal.signal(signal.SIGTERM, previous)
         if client is not None:
             client.close()
     if args.out:
