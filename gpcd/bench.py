@@ -12,6 +12,7 @@ import dataclasses
 import math
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +31,13 @@ from gpcd.sdnotify import Notifier
 
 BLOCK_S = 0.25
 """Length of one bare or full block [s]."""
+MAX_LATE_SHARE = 0.01
+"""The verdict's default bound on the daemon loop's late cycles (woken > T/10 late), a share."""
+MAX_OVERRUNS = 0
+"""The verdict's default bound on the daemon loop's overruns (a cycle that missed its slot)."""
+
+Progress = Callable[[int, int], None]
+"""Called between blocks with (blocks done, blocks planned)."""
 
 
 def bench_config(config: Config, period_s: float) -> Config:
@@ -111,8 +119,26 @@ def time_step(config: Config, calls: int = 20_000) -> dict[str, float | None]:
             "p99": round(float(np.percentile(per_call, 99)), 2)}
 
 
-def run(config: Config, period_s: float, duration_s: float) -> dict[str, Any]:
-    """Alternate bare and full blocks for ``duration_s`` in all; returns the JSON report."""
+def verdict(report: dict[str, Any], max_late_share: float = MAX_LATE_SHARE,
+            max_overruns: int = MAX_OVERRUNS) -> dict[str, Any]:
+    """Whether the daemon loop of ``report`` (:func:`run`) holds the rate: its late share at
+    most ``max_late_share`` and its overruns at most ``max_overruns``; the reasons when not."""
+    daemon = report["daemon"]
+    late = daemon["late_share"] or 0.0
+    reasons = []
+    if late > max_late_share:
+        reasons.append(f"{100 * late:.2f} % of cycles late (> {report['late_threshold_us']:g} us)"
+                       f", above {100 * max_late_share:g} %")
+    if daemon["overruns"] > max_overruns:
+        reasons.append(f"{daemon['overruns']} overruns, above {max_overruns}")
+    return {"holds_rate": not reasons, "max_late_share": max_late_share,
+            "max_overruns": max_overruns, "reasons": reasons}
+
+
+def run(config: Config, period_s: float, duration_s: float,
+        progress: Progress | None = None) -> dict[str, Any]:
+    """Alternate bare and full blocks for ``duration_s`` in all; returns the JSON report.
+    ``progress`` is called between blocks, outside the timed loops."""
     cfg = bench_config(config, period_s)
     period_ns = round(period_s * 1e9)
     clock = time.monotonic_ns
@@ -128,6 +154,8 @@ def run(config: Config, period_s: float, duration_s: float) -> dict[str, Any]:
             for b in range(blocks):
                 stats = LoopStats(period_ns, capacity=round(2 * BLOCK_S / period_s) + 16)
                 loop = Loop(period_ns, clock, wait, stats)
+                if progress is not None:
+                    progress(b, blocks)
                 if b % 2 == 0:
                     loop.run(_Bare(clock, clock() + round(BLOCK_S * 1e9)))
                     bare_lat.append(stats.latencies_us())
@@ -146,6 +174,8 @@ def run(config: Config, period_s: float, duration_s: float) -> dict[str, Any]:
                 full_lat.append(stats.latencies_us())
                 full_work.append(stats.work_us())
                 overruns += stats.overruns
+            if progress is not None:
+                progress(blocks, blocks)
     finally:
         rt.release(report)
     late_us = period_s * 1e6 / 10

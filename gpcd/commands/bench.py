@@ -1,21 +1,48 @@
-"""``gpcd bench [--period P] [--duration S] [--json]``: the project's cyclictest."""
+"""``gpcd bench [--period P] [--duration S] [--json]``: the cyclictest, and its verdict."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from gpcd import bench
-from gpcd.cli import EXIT_OK, add_common, config_of, positive_float, print_json
+from gpcd.cli import EXIT_FAILURE, EXIT_OK, add_common, config_of, positive_float, print_json
+
+
+def _share(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be a share in [0, 1], not {text}")
+    return value
+
+
+def _count(text: str) -> int:
+    if not text.isdigit():
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 0, not {text}")
+    return int(text)
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("bench", help="measure whether this computer holds the control rate")
+    p = sub.add_parser(
+        "bench", help="measure whether this computer holds the control rate",
+        description="Exit 0 when the daemon loop holds the rate: at most --max-late-share of "
+        f"its cycles late (woken more than T/10 after the deadline; default "
+        f"{100 * bench.MAX_LATE_SHARE:g} %) and at most --max-overruns overruns (default "
+        f"{bench.MAX_OVERRUNS}); exit 1 when it does not. Progress goes to stderr.")
     add_common(p)
     p.add_argument("--period", type=positive_float, metavar="P",
                    help="control period [s] (default: the config's)")
     p.add_argument("--duration", type=positive_float, default=10.0, metavar="S",
                    help="seconds of bare and full loop in all (default 10)")
+    p.add_argument("--max-late-share", type=_share, default=bench.MAX_LATE_SHARE,
+                   metavar="F", help="the verdict's bound on late cycles, a share "
+                   f"(default {bench.MAX_LATE_SHARE:g})")
+    p.add_argument("--max-overruns", type=_count, default=bench.MAX_OVERRUNS, metavar="N",
+                   help=f"the verdict's bound on overruns (default {bench.MAX_OVERRUNS})")
     p.set_defaults(func=main)
 
 
@@ -26,22 +53,49 @@ def _line(name: str, part: dict[str, Any]) -> str:
             f"({part['cycles']} cycles)")
 
 
+class _Progress:
+    """Blocks done on stderr: rewritten in place on a terminal, a line a quarter otherwise."""
+
+    def __init__(self, duration_s: float) -> None:
+        self.duration_s = duration_s
+        self.tty = sys.stderr.isatty()
+        self.quarter = 0
+
+    def __call__(self, done: int, total: int) -> None:
+        line = f"gpcd bench: {done * self.duration_s / total:.1f} of {self.duration_s:g} s"
+        if self.tty:
+            sys.stderr.write(f"\r{line}" + ("\n" if done == total else ""))
+        elif done == total or 4 * done >= (self.quarter + 1) * total:
+            self.quarter = 4 * done // total
+            sys.stderr.write(f"{line}\n")
+        sys.stderr.flush()
+
+
 def main(args: argparse.Namespace) -> int:
     config = config_of(args)
     period = args.period if args.period is not None else config.controller.period_s
-    result = bench.run(config, period, args.duration)
+    result = bench.run(config, period, args.duration, progress=_Progress(args.duration))
+    result["verdict"] = v = bench.verdict(result, args.max_late_share, args.max_overruns)
+    status = EXIT_OK if v["holds_rate"] else EXIT_FAILURE
     if args.json:
         print_json(result)
-        return EXIT_OK
-    print(f"period {result['period_s']:g} s (horizon {result['horizon']}), "
-          f"late = wake latency > {result['late_threshold_us']:g} us")
-    print(_line("bare", result["bare"]))
-    print(_line("daemon", result["daemon"]))
-    work = result["daemon"]["work_us"]
-    print(f"daemon  work p50 {work['p50']} us  p99 {work['p99']} us  max {work['max']} us, "
-          f"{result['daemon']['overruns']} overruns")
-    step = result["step_us"]
-    print(f"controller step alone: p50 {step['p50']} us, p99 {step['p99']} us per call")
-    for warning in result["realtime"]["warnings"]:
-        print(f"warning: {warning}")
-    return EXIT_OK
+    else:
+        print(f"period {result['period_s']:g} s (horizon {result['horizon']}), "
+              f"late = wake latency > {result['late_threshold_us']:g} us")
+        print(_line("bare", result["bare"]))
+        print(_line("daemon", result["daemon"]))
+        work = result["daemon"]["work_us"]
+        print(f"daemon  work p50 {work['p50']} us  p99 {work['p99']} us  max {work['max']} us, "
+              f"{result['daemon']['overruns']} overruns")
+        step = result["step_us"]
+        print(f"controller step alone: p50 {step['p50']} us, p99 {step['p99']} us per call")
+        for warning in result["realtime"]["warnings"]:
+            print(f"warning: {warning}")
+        if v["holds_rate"]:
+            print(f"verdict: holds the {period:g} s rate (late <= "
+                  f"{100 * v['max_late_share']:g} %, overruns <= {v['max_overruns']})")
+        else:
+            print(f"verdict: does NOT hold the {period:g} s rate: {'; '.join(v['reasons'])}")
+    if not v["holds_rate"]:
+        print(f"gpcd bench: the rate is not held: {'; '.join(v['reasons'])}", file=sys.stderr)
+    return status
