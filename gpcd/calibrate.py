@@ -142,8 +142,12 @@ def read_telemetry(path: str | Path) -> dict[str, np.ndarray]:
                 theta2.append(float(row["theta2"]))
                 u.append(float(row["u"]))
                 running.append(row["state"] == "running")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationError(f"{path}: cannot read: {exc.__class__.__name__}") from None
+    except CalibrationError:
+        raise
+    except OSError as exc:
+        raise CalibrationError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise CalibrationError(f"{path}: not a telemetry CSV (not ASCII text)") from None
     except ValueError as exc:
         raise CalibrationError(f"{path}: not a telemetry CSV ({exc})") from None
     return {"t": np.asarray(t), "theta2": np.asarray(theta2), "u": np.asarray(u),

@@ -111,3 +111,25 @@ def test_the_kalman_loop_ratio_of_a_rig_config_runs_on_sim_drivers() -> None:
     rig = replace(rig, estimator=replace(rig.estimator, kind="kalman"))
     ratio = simulated_drift_per_degree(rig, duration_s=10.0)
     assert -200.0 < ratio < -50.0  # rad/s per degree: the order of −K0/K2 (−114 for differences)
+
+
+@pytest.mark.parametrize(("content", "words"), [
+    (None, "cannot read: No such file or directory"),
+    ("dir", "cannot read: Is a directory"),
+    (b"\xff\xfe\n", "not a telemetry CSV (not ASCII text)"),
+    (b"a,b\n1,2\n", "no column 'state' in the header"),
+    (b"t,theta2,u,state\n0,x,0,running\n", "not a telemetry CSV (could not convert"),
+])
+def test_a_bad_run_is_one_line_without_class_names(content: bytes | str | None, words: str,
+                                                   tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "run.csv"
+    if content == "dir":
+        path.mkdir()
+    elif isinstance(content, bytes):
+        path.write_bytes(content)
+    assert main(["calibrate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err and str(path) in err, err
+    assert err.count(str(path)) == 1
+    assert "Error" not in err and "Traceback" not in err
