@@ -4,24 +4,48 @@ overlaid as in Fig. 8 (needs the ``plot`` extra)."""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
-from gpcd.cli import EXIT_OK, RuntimeFailure
+from gpcd.cli import EXIT_OK, RuntimeFailure, UsageError, add_common, config_of
+
+FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
+"""The figure formats of matplotlib's Agg backend, by the output's suffix."""
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("plot", help="plot telemetry CSVs as the paper's Fig. 7 / 8")
     p.add_argument("runs", nargs="+", metavar="RUN.csv")
-    p.add_argument("-o", "--output", required=True, metavar="PNG")
+    p.add_argument("-o", "--output", required=True, metavar="FIG",
+                   help=f"the figure; its suffix names the format ({', '.join(FORMATS)})")
     p.add_argument("--label", action="append", metavar="TEXT",
                    help="legend label per run, in order (default: file names)")
     p.add_argument("--title", help="figure title")
+    add_common(p, json_flag=False)
+    p.description = ("The runs' config (--config) gives the +/- motor.voltage_limit marked on "
+                     "the voltage panel.")
     p.set_defaults(func=main)
 
 
+def check_output(output: str, runs: list[str]) -> None:
+    """Refuse an output whose suffix is no figure format, or that names one of the runs."""
+    suffix = Path(output).suffix.lower().lstrip(".")
+    if suffix not in FORMATS:
+        what = f"format {suffix!r}" if suffix else "no format suffix"
+        hint = " (is -o given a run?)" if suffix == "csv" else ""
+        raise UsageError(f"gpcd plot: -o {output}: {what}{hint}; supported: "
+                         f"{', '.join(FORMATS)}")
+    target = Path(output).resolve()
+    if any(Path(r).resolve() == target for r in runs):
+        raise UsageError(f"gpcd plot: -o {output} is one of the runs")
+
+
 def main(args: argparse.Namespace) -> int:
+    check_output(args.output, args.runs)  # before matplotlib, which takes a second to load
+    voltage_limit = config_of(args).motor.voltage_limit
     try:
         from gpcd import plot
     except ImportError:
         raise RuntimeFailure("gpcd plot needs matplotlib: pip install 'gpcd[plot]'") from None
-    plot.plot_runs(args.runs, args.output, labels=args.label, title=args.title)
+    plot.plot_runs(args.runs, args.output, labels=args.label, title=args.title,
+                   voltage_limit=voltage_limit)
     return EXIT_OK
