@@ -65,6 +65,9 @@ BOUNDS: dict[str, tuple[float, float]] = {
 }
 """Open-below, closed-above ranges of the swept values, as the config's own checks have them."""
 
+MAX_AXIS_POINTS = 10_000
+"""The most values of one axis (a grid of up to 10⁸ points: far beyond any sweep's time)."""
+
 
 class SweepError(ValueError):
     """A sweep specification a user can fix (an unknown parameter, a bad grid)."""
@@ -91,9 +94,16 @@ def parse_axis(text: str) -> Axis:
             n = int(count)
             if n < 1:
                 raise ValueError
+            if n > MAX_AXIS_POINTS:
+                raise SweepError(f"{text!r}: at most {MAX_AXIS_POINTS} values, not {n}")
             values = tuple(float(v) for v in np.linspace(float(start), float(stop), n))
         else:
             values = tuple(float(v) for v in spec.split(","))
+            if len(values) > MAX_AXIS_POINTS:
+                raise SweepError(f"{text!r}: at most {MAX_AXIS_POINTS} values, not "
+                                 f"{len(values)}")
+    except SweepError:
+        raise
     except ValueError:
         raise SweepError(f"{text!r}: bad grid {spec!r}") from None
     if not values or not all(math.isfinite(v) for v in values):

@@ -306,3 +306,29 @@ def test_a_killed_sweep_leaves_no_worker(tmp_path: Path) -> None:
         assert [w for w in workers if _alive(w)] == []
     finally:
         _reap(workers)
+
+
+@pytest.mark.parametrize(("option", "name", "words"), [
+    ("--png", "map.xyz", "format 'xyz'"), ("--png", "points.csv", "a CSV is not a figure"),
+    ("--png", "no/map.png", "no such folder"), ("--out", "no/points.csv", "no such folder"),
+    ("--out", ".", "is a folder"),
+])
+def test_the_outputs_are_checked_before_the_sweep_runs(
+        option: str, name: str, words: str, tmp_path: Path,
+        capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
+    import gpcd.sweep
+
+    monkeypatch.setattr(gpcd.sweep, "run_sweep", lambda *a, **k: pytest.fail("it ran"))
+    target = tmp_path / name
+    assert main(["sweep", "--x", "lambda=40", "--y", "horizon=40", "--quiet", option,
+                 str(target)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and words in err and option in err
+    assert "Traceback" not in err and "Error:" not in err
+
+
+def test_an_axis_has_a_bounded_number_of_values() -> None:
+    with pytest.raises(SweepError, match="at most 10000 values"):
+        parse_axis("lambda=1:2:100000000000")  # not a 745 GiB allocation
+    with pytest.raises(SweepError, match="at most 10000 values"):
+        parse_axis("lambda=" + ",".join(["40"] * 10_001))

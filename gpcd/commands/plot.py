@@ -26,14 +26,14 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.set_defaults(func=main)
 
 
-def check_output(output: str, runs: list[str]) -> None:
-    """Refuse an output whose suffix is no figure format, or that names one of the runs."""
+def check_output(output: str, runs: list[str], option: str = "gpcd plot: -o") -> None:
+    """Refuse an output whose suffix is no figure format, or that names one of the runs;
+    ``option`` names it in the message."""
     suffix = Path(output).suffix.lower().lstrip(".")
     if suffix not in FORMATS:
         what = f"format {suffix!r}" if suffix else "no format suffix"
-        hint = " (is -o given a run?)" if suffix == "csv" else ""
-        raise UsageError(f"gpcd plot: -o {output}: {what}{hint}; supported: "
-                         f"{', '.join(FORMATS)}")
+        hint = " (a CSV is not a figure)" if suffix == "csv" else ""
+        raise UsageError(f"{option} {output}: {what}{hint}; supported: {', '.join(FORMATS)}")
     target = Path(output).resolve()
     if any(Path(r).resolve() == target for r in runs):
         raise UsageError(f"gpcd plot: -o {output} is one of the runs")

@@ -21,6 +21,7 @@ from gpcd.cli import (
     positive_float,
     print_json,
 )
+from gpcd.commands.plot import check_output
 from gpcd.config import DEFAULT_CONFIG
 
 
@@ -79,8 +80,14 @@ def main(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise RuntimeFailure(f"gpcd sweep: no Dask scheduler at {args.dask}: {exc}") from None
         executor = client.get_executor()
-    if args.out and not Path(args.out).resolve().parent.is_dir():
-        raise UsageError(f"gpcd sweep: --out {args.out}: no such folder")
+    # The outputs are checked before the sweep runs, not found wrong after it.
+    for option, path in (("--out", args.out), ("--png", args.png)):
+        if path is not None and not Path(path).resolve().parent.is_dir():
+            raise UsageError(f"gpcd sweep: {option} {path}: no such folder")
+        if path is not None and Path(path).is_dir():
+            raise UsageError(f"gpcd sweep: {option} {path}: is a folder")
+    if args.png is not None:
+        check_output(args.png, [], "gpcd sweep: --png")
     terminated: list[int] = []
 
     def on_sigterm(signum: int, frame: FrameType | None) -> None:
