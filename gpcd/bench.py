@@ -31,6 +31,11 @@ from gpcd.sdnotify import Notifier
 
 BLOCK_S = 0.25
 """Length of one bare or full block [s]."""
+PERIOD_RANGE_S = (1e-4, 0.05)
+"""The periods a bench measures [s]: 10 kHz (a horizon of 4000 at the paper's N·T) to 20 Hz
+(five cycles a block)."""
+MAX_DURATION_S = 3600.0
+"""The longest bench [s]: its latencies are kept, 58 MB an hour at 1 kHz."""
 MAX_LATE_SHARE = 0.01
 """The verdict's default bound on the daemon loop's late cycles (woken > T/10 late), a share."""
 MAX_OVERRUNS = 0

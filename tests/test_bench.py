@@ -73,3 +73,15 @@ def test_a_real_bench_reports_progress_on_stderr_and_json_on_stdout() -> None:
                                  "max_overruns": 1000000, "reasons": []}
     progress = r.stderr.splitlines()
     assert progress[-1] == "gpcd bench: 1.0 of 1 s" and len(progress) == 4, r.stderr
+
+
+@pytest.mark.parametrize("args", [["--period", "1e-9"], ["--period", "100"],
+                                  ["--duration", "1e9"]])
+def test_a_period_or_duration_out_of_bounds_is_refused(args: list[str],
+                                                       capsys: pytest.CaptureFixture[str]
+                                                       ) -> None:
+    """1e-9 s stretched the horizon to 4e8 and hung; 100 s waited a cycle per block; 1e9 s
+    kept every latency. Refused in one line, naming the bound."""
+    assert main(["bench", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and ("[0.0001, 0.05] s" in err or "at most 3600 s" in err)

@@ -133,3 +133,11 @@ def test_a_bad_run_is_one_line_without_class_names(content: bytes | str | None, 
     assert err.count("\n") == 1 and words in err and str(path) in err, err
     assert err.count(str(path)) == 1
     assert "Error" not in err and "Traceback" not in err
+
+
+def test_a_simulated_run_longer_than_an_hour_is_refused(capsys: pytest.CaptureFixture[str]
+                                                        ) -> None:
+    """Its every row is kept: --duration 1e9 would fill the memory before it starts."""
+    assert main(["calibrate", "--duration", "1e9"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "at most 3600 s" in err

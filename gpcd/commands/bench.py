@@ -7,7 +7,15 @@ import sys
 from typing import Any
 
 from gpcd import bench
-from gpcd.cli import EXIT_FAILURE, EXIT_OK, add_common, config_of, positive_float, print_json
+from gpcd.cli import (
+    EXIT_FAILURE,
+    EXIT_OK,
+    UsageError,
+    add_common,
+    config_of,
+    positive_float,
+    print_json,
+)
 
 
 def _share(text: str) -> float:
@@ -35,9 +43,11 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
         f"{bench.MAX_OVERRUNS}); exit 1 when it does not. Progress goes to stderr.")
     add_common(p)
     p.add_argument("--period", type=positive_float, metavar="P",
-                   help="control period [s] (default: the config's)")
+                   help="control period [s] (default: the config's), "
+                   f"{bench.PERIOD_RANGE_S[0]:g} to {bench.PERIOD_RANGE_S[1]:g}")
     p.add_argument("--duration", type=positive_float, default=10.0, metavar="S",
-                   help="seconds of bare and full loop in all (default 10)")
+                   help="seconds of bare and full loop in all (default 10, at most "
+                   f"{bench.MAX_DURATION_S:g})")
     p.add_argument("--max-late-share", type=_share, default=bench.MAX_LATE_SHARE,
                    metavar="F", help="the verdict's bound on late cycles, a share "
                    f"(default {bench.MAX_LATE_SHARE:g})")
@@ -74,6 +84,12 @@ class _Progress:
 def main(args: argparse.Namespace) -> int:
     config = config_of(args)
     period = args.period if args.period is not None else config.controller.period_s
+    low, high = bench.PERIOD_RANGE_S
+    if not low <= period <= high:
+        raise UsageError(f"gpcd bench: a period of {period:g} s is outside [{low:g}, {high:g}] s"
+                         + ("" if args.period is not None else " (give --period)"))
+    if args.duration > bench.MAX_DURATION_S:
+        raise UsageError(f"gpcd bench: --duration is at most {bench.MAX_DURATION_S:g} s")
     result = bench.run(config, period, args.duration, progress=_Progress(args.duration))
     result["verdict"] = v = bench.verdict(result, args.max_late_share, args.max_overruns)
     status = EXIT_OK if v["holds_rate"] else EXIT_FAILURE

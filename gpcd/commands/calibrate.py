@@ -23,6 +23,9 @@ from gpcd.cli import EXIT_OK, UsageError, add_common, config_of, positive_float,
 from gpcd.design import gain_for
 from gpcd.safety import RUNNING
 
+MAX_DURATION_S = 3600.0
+"""The longest simulated calibration run [s]: its rows are kept, about 40 MB an hour at 100 Hz."""
+
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p = sub.add_parser("calibrate", help="estimate the inclinometer bias from the wheel's drift")
@@ -32,7 +35,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     p.add_argument("--settle", type=float, default=5.0, metavar="S",
                    help="seconds after engaging to ignore (default 5)")
     p.add_argument("--duration", type=positive_float, default=20.0, metavar="S",
-                   help="simulated seconds when no RUN.csv is given (default 20)")
+                   help="simulated seconds when no RUN.csv is given (default 20, at most "
+                   f"{MAX_DURATION_S:g}: the run is kept whole)")
     p.set_defaults(func=main)
 
 
@@ -40,6 +44,8 @@ def main(args: argparse.Namespace) -> int:
     config = config_of(args)
     if args.settle < 0:
         raise UsageError("gpcd calibrate: --settle must be >= 0")
+    if args.duration > MAX_DURATION_S:
+        raise UsageError(f"gpcd calibrate: --duration is at most {MAX_DURATION_S:g} s")
     gain = gain_for(config)
     try:
         if args.run is None:
