@@ -57,6 +57,7 @@ def test_gain_table(cli: Cli) -> None:
 
 def test_simulate_out_without_json_prints_the_summary(cli: Cli, tmp_path: Path) -> None:
     out = tmp_path / "deep" / "run.csv"
+    out.parent.mkdir()  # a missing folder is refused (tests/test_simulate.py)
     r = cli(["simulate", "--duration", "2", "--out", out])
     assert r.status == 0
     assert r.out.startswith("stable after 200 cycles")

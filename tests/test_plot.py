@@ -8,6 +8,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from gpcd.plot import read_run
@@ -167,10 +168,10 @@ def test_panels_say_estimate_show_the_truth_and_mark_the_voltage_limit(runs: lis
         assert "estimat" in velocity.get_title(loc="left")
         labels = [line.get_label() for line in velocity.get_lines()]
         assert labels == ["nominal", "nominal, true"]
-        true_y = velocity.get_lines()[1].get_ydata()
-        assert list(true_y) == pytest.approx(list(180 / 3.141592653589793
-                                                  * run["theta1_dot_true"]))
-        levels = sorted(float(line.get_ydata()[0]) for line in voltage.get_lines()[1:])
+        true_y = np.asarray(velocity.get_lines()[1].get_ydata(), dtype=float)
+        np.testing.assert_allclose(true_y, np.degrees(run["theta1_dot_true"]))
+        levels = sorted(float(np.asarray(line.get_ydata(), dtype=float)[0])
+                        for line in voltage.get_lines()[1:])
         assert levels == [-10.0, 10.0]
     finally:
         plt.close(fig)

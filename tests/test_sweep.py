@@ -255,7 +255,8 @@ def _sweep_until_some_points(tmp_path: Path) -> tuple[Any, list[str], list[int]]
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     err: list[str] = []
     assert proc.stderr is not None
-    threading.Thread(target=lambda: err.extend(iter(lambda: proc.stderr.read(1), "")),
+    stderr = proc.stderr
+    threading.Thread(target=lambda: err.extend(iter(lambda: stderr.read(1), "")),
                      daemon=True).start()
     deadline = time.monotonic() + 60
     while "sweep " not in "".join(err) or "sweep 0/" in "".join(err).split("\r")[-1]:
