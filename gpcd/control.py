@@ -1,31 +1,63 @@
 """The control socket: a Unix stream socket in the runtime directory, served in the loop's slack.
 
 One JSON object per line each way: ``{"cmd": "status"}`` → ``{"ok": true, ...}``. The server is
-non-blocking and bounded: each slack slice accepts at most one connection and answers at most one
-complete request, so a client can never stall the loop. The socket is mode 0660; peers are
-checked by their kernel credentials (SO_PEERCRED): root, our user, or a member of our group.
+non-blocking and bounded: each slack slice asks epoll (timeout 0) what is ready, accepts at most
+:data:`ACCEPTS_PER_SLICE` connections, reads the ready ones, and answers at most one complete
+request, so a client can never stall the loop and an idle server makes a single system call.
+Idle clients cannot lock others out: a connection must send its first byte within
+:data:`FIRST_BYTE_TIMEOUT_NS`, and when every slot is taken the oldest silent one makes room.
+A request is bounded in size (:data:`MAX_REQUEST`) and nesting (:data:`MAX_BRACKETS`); a bad one
+gets an error answer, never a fault. The socket is mode 0660; peers are checked by their kernel
+credentials (SO_PEERCRED): root, our user, or a member of our group.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import select
 import socket
 import struct
 import time
+from collections import deque
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 MAX_REQUEST = 4096
-MAX_PENDING = 8
+"""Longest request line [bytes]."""
+MAX_BRACKETS = 16
+"""Most ``[`` and ``{`` in a request: bounds its JSON depth before the parser recurses."""
+MAX_PENDING = 32
 """Connections accepted and not yet answered; more wait in the listen backlog."""
-CLIENT_TIMEOUT_NS = 1_000_000_000
+BACKLOG = 128
+ACCEPTS_PER_SLICE = 8
+FIRST_BYTE_TIMEOUT_NS = 200_000_000
+"""A client that has sent nothing this long after its accept is dropped [ns]. The client of
+:func:`request` sends its line right after connect, before the daemon even accepts."""
+REQUEST_TIMEOUT_NS = 1_000_000_000
+"""A request not complete this long after its accept is dropped [ns]."""
+DENIED = "permission denied"
+"""The error the server answers a peer its credentials refuse."""
+CONNECT_RETRY_S = (0.002, 0.05)
+"""First and longest pause between connects while the listen backlog is full [s]."""
 Handler = Callable[[dict[str, Any]], dict[str, Any]]
 
 
-class NoDaemon(Exception):
+class ControlError(Exception):
+    """Talking to the daemon failed; the message says why, in one line."""
+
+
+class NoDaemon(ControlError):
     """Nothing answers on the runtime directory's socket."""
+
+
+class PermissionDenied(ControlError):
+    """The socket's mode, or the daemon's check of our credentials, refused us."""
+
+
+class NoAnswer(ControlError, TimeoutError):
+    """The daemon did not answer (or accept) within the timeout."""
 
 
 SO_PEERGROUPS = getattr(socket, "SO_PEERGROUPS", 59)
@@ -52,12 +84,14 @@ def peer_allowed(conn: socket.socket) -> bool:
 
 
 class _Pending:
-    __slots__ = ("conn", "buf", "deadline_ns")
+    __slots__ = ("conn", "fd", "buf", "accepted_ns", "deadline_ns")
 
-    def __init__(self, conn: socket.socket, deadline_ns: int) -> None:
+    def __init__(self, conn: socket.socket, now_ns: int) -> None:
         self.conn = conn
+        self.fd = conn.fileno()
         self.buf = b""
-        self.deadline_ns = deadline_ns
+        self.accepted_ns = now_ns
+        self.deadline_ns = now_ns + FIRST_BYTE_TIMEOUT_NS
 
 
 class ControlServer:
@@ -66,7 +100,10 @@ class ControlServer:
     def __init__(self, path: Path, handler: Handler) -> None:
         self.path = path
         self.handler = handler
-        self.pending: list[_Pending] = []
+        self.pending: dict[int, _Pending] = {}
+        """Accepted, request not complete yet, by file descriptor, oldest first."""
+        self.complete: deque[_Pending] = deque()
+        """Complete requests waiting for their answer, oldest first."""
         self.refused = 0
         path.parent.mkdir(parents=True, exist_ok=True)
         try:
@@ -80,70 +117,140 @@ class ControlServer:
         finally:
             os.umask(old)
         os.chmod(path, 0o660)
-        self.sock.listen(8)
+        self.sock.listen(BACKLOG)
         self.sock.setblocking(False)
+        self.poller = select.epoll()
+        self.poller.register(self.sock.fileno(), select.EPOLLIN)
 
     def serve_once(self, now_ns: int) -> bool:
-        """Accept one connection and/or answer one request; True if anything was done."""
-        did = False
-        conn: socket.socket | None = None
-        if len(self.pending) < MAX_PENDING:
-            try:
-                conn, _ = self.sock.accept()
-            except OSError:  # nothing waiting (EAGAIN), or ECONNABORTED, EMFILE: try next slice
-                conn = None
-        if conn is not None:
+        """One bounded slice: expire a late client, accept and read what is ready, answer at
+        most one complete request. True if anything was done."""
+        did = self._expire(now_ns)
+        listening = self.sock.fileno()
+        for fd, _ in self.poller.poll(0):
             did = True
-            if peer_allowed(conn):
-                conn.setblocking(False)
-                self.pending.append(_Pending(conn, now_ns + CLIENT_TIMEOUT_NS))
-            else:
-                self.refused += 1
-                self._reply(conn, {"ok": False, "error": "permission denied"})
-        for p in self.pending:
-            try:
-                chunk = p.conn.recv(MAX_REQUEST)
-            except (BlockingIOError, InterruptedError):
-                if now_ns > p.deadline_ns:
-                    self._drop(p)
-                    return True
-                continue
-            except OSError:
-                self._drop(p)
-                return True
-            p.buf += chunk
-            if not chunk or b"\n" in p.buf or len(p.buf) >= MAX_REQUEST:
-                self.pending.remove(p)
-                self._reply(p.conn, self._answer(p.buf))
-                return True
+            if fd == listening:
+                self._accept(now_ns)
+            elif fd in self.pending:
+                self._read(self.pending[fd])
+        if self.complete:
+            p = self.complete.popleft()
+            self._send(p.conn, self._answer(p.buf))
+            did = True
         return did
 
-    def _answer(self, raw: bytes) -> dict[str, Any]:
-        try:
-            request = json.loads(raw.split(b"\n", 1)[0] or b"null")
-        except ValueError:
-            return {"ok": False, "error": "request is not JSON"}
-        if not isinstance(request, dict) or not isinstance(request.get("cmd"), str):
-            return {"ok": False, "error": 'request must be {"cmd": "..."}'}
-        try:
-            return self.handler(request)
-        except Exception as exc:  # a bug in a handler must not take the loop down
-            return {"ok": False, "error": f"internal error: {exc.__class__.__name__}: {exc}"}
+    def _expire(self, now_ns: int) -> bool:
+        late = None
+        for p in self.pending.values():
+            if now_ns > p.deadline_ns:
+                late = p
+                break
+        if late is None:
+            return False
+        self._drop(late)
+        return True
 
-    def _reply(self, conn: socket.socket, response: dict[str, Any]) -> None:
+    def _accept(self, now_ns: int) -> None:
+        for _ in range(ACCEPTS_PER_SLICE):
+            victim = None
+            if len(self.pending) + len(self.complete) >= MAX_PENDING:
+                victim = self._oldest_silent()
+                if victim is None:
+                    return  # the rest waits in the backlog until an answer frees a slot
+            try:
+                conn, _ = self.sock.accept()
+            except OSError:  # nothing waiting (EAGAIN), or ECONNABORTED, EMFILE: next slice
+                return
+            try:
+                allowed = peer_allowed(conn)
+            except OSError:
+                conn.close()
+                continue
+            if not allowed:
+                self.refused += 1
+                self._send(conn, self._encode({"ok": False, "error": DENIED}))
+                continue
+            if victim is not None:  # every slot taken: the oldest silent client makes room
+                self._drop(victim)
+            conn.setblocking(False)
+            p = _Pending(conn, now_ns)
+            self.pending[p.fd] = p
+            self.poller.register(p.fd, select.EPOLLIN)
+            self._read(p)  # a client of request() has sent its line already
+
+    def _oldest_silent(self) -> _Pending | None:
+        """The oldest accepted client that has sent nothing, if any."""
+        for p in self.pending.values():
+            if not p.buf:
+                return p
+        return None
+
+    def _read(self, p: _Pending) -> None:
         try:
-            conn.send(json.dumps(response).encode() + b"\n", socket.MSG_DONTWAIT)
+            chunk = p.conn.recv(MAX_REQUEST)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            self._drop(p)
+            return
+        if not chunk and not p.buf:  # closed without a word: nobody to answer
+            self._drop(p)
+            return
+        if not p.buf:
+            p.deadline_ns = p.accepted_ns + REQUEST_TIMEOUT_NS
+        p.buf += chunk
+        if not chunk or b"\n" in chunk or len(p.buf) > MAX_REQUEST:
+            self._forget(p)
+            self.complete.append(p)
+
+    def _answer(self, raw: bytes) -> bytes:
+        """The encoded answer line to the request in ``raw``; never raises."""
+        line = raw.split(b"\n", 1)[0]
+        if len(line) > MAX_REQUEST:
+            return self._encode({"ok": False, "error": f"request longer than {MAX_REQUEST} bytes"})
+        if line.count(b"[") + line.count(b"{") > MAX_BRACKETS:
+            return self._encode({"ok": False, "error": f"request nested too deep (more than "
+                                 f"{MAX_BRACKETS} brackets)"})
+        try:
+            request = json.loads(line or b"null")
+        except (ValueError, RecursionError):
+            return self._encode({"ok": False, "error": "request is not JSON"})
+        if not isinstance(request, dict) or not isinstance(request.get("cmd"), str):
+            return self._encode({"ok": False, "error": 'request must be {"cmd": "..."}'})
+        try:
+            return self._encode(self.handler(request))
+        except Exception as exc:  # a bug in a handler must not take the loop down
+            return self._encode({"ok": False,
+                                 "error": f"internal error: {exc.__class__.__name__}: {exc}"})
+
+    @staticmethod
+    def _encode(response: dict[str, Any]) -> bytes:
+        return json.dumps(response).encode() + b"\n"
+
+    def _send(self, conn: socket.socket, line: bytes) -> None:
+        try:
+            conn.send(line, socket.MSG_DONTWAIT)
         except OSError:
             pass
         conn.close()
 
+    def _forget(self, p: _Pending) -> None:
+        del self.pending[p.fd]
+        try:
+            self.poller.unregister(p.fd)
+        except OSError:
+            pass
+
     def _drop(self, p: _Pending) -> None:
-        self.pending.remove(p)
+        self._forget(p)
         p.conn.close()
 
     def close(self) -> None:
-        for p in list(self.pending):
+        for p in list(self.pending.values()):
             self._drop(p)
+        while self.complete:
+            self.complete.popleft().conn.close()
+        self.poller.close()
         self.sock.close()
         try:
             self.path.unlink()
@@ -152,34 +259,78 @@ class ControlServer:
 
 
 def request(path: Path, cmd: str, timeout_s: float = 3.0, **fields: Any) -> dict[str, Any]:
-    """Send one request to the daemon at ``path`` and return its answer."""
-    sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
-    sock.settimeout(timeout_s)
+    """Send one request to the daemon at ``path`` and return its answer.
+
+    Raises :class:`NoDaemon`, :class:`PermissionDenied` (the socket's mode, or the daemon's
+    check of our credentials), :class:`NoAnswer` (nothing within ``timeout_s`` [s], a full
+    listen backlog included: connects are retried until then), or :class:`ControlError`.
+    """
+    where = path.parent
+    deadline = time.monotonic() + timeout_s
+    sock = _connect(path, deadline, timeout_s)
+    data = b""
     try:
         try:
-            sock.connect(str(path))
-        except (FileNotFoundError, ConnectionRefusedError):
-            raise NoDaemon(f"no gpcd daemon is running on {path.parent}") from None
-        except PermissionError:
-            raise NoDaemon(f"no permission to talk to gpcd on {path.parent} "
-                           "(join the daemon's group)") from None
-        sock.sendall(json.dumps({"cmd": cmd, **fields}).encode() + b"\n")
-        deadline = time.monotonic() + timeout_s
-        data = b""
+            sock.sendall(json.dumps({"cmd": cmd, **fields}).encode() + b"\n")
+        except ConnectionError:
+            pass  # refused before our line was read: the refusal is still there to be read
         while b"\n" not in data:
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"gpcd on {path.parent} did not answer within {timeout_s} s")
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError
+            sock.settimeout(left)
             chunk = sock.recv(65536)
             if not chunk:
                 break
             data += chunk
     except TimeoutError:
-        raise TimeoutError(f"gpcd on {path.parent} did not answer within {timeout_s} s") from None
+        raise NoAnswer(f"gpcd on {where} did not answer within {timeout_s:g} s") from None
     except ConnectionError:  # the daemon exited between connect and answer
-        raise NoDaemon(f"gpcd on {path.parent} went away without answering") from None
+        raise NoDaemon(f"gpcd on {where} went away without answering") from None
     finally:
         sock.close()
     if not data:
-        raise NoDaemon(f"gpcd on {path.parent} closed the connection without answering")
-    answer: dict[str, Any] = json.loads(data.split(b"\n", 1)[0])
+        raise NoDaemon(f"gpcd on {where} closed the connection without answering")
+    try:
+        answer = json.loads(data.split(b"\n", 1)[0])
+    except ValueError:
+        raise ControlError(f"gpcd on {where} answered something that is not JSON") from None
+    if not isinstance(answer, dict):
+        raise ControlError(f"gpcd on {where} answered something that is not an object")
+    if answer.get("ok") is False and answer.get("error") == DENIED:
+        raise PermissionDenied(
+            f"permission denied: gpcd on {where} refuses uid {os.geteuid()} (it accepts root, "
+            "its own user and members of its group)")
     return answer
+
+
+def _connect(path: Path, deadline: float, timeout_s: float) -> socket.socket:
+    """A socket connected to ``path``, retrying briefly while the listen backlog is full."""
+    pause = CONNECT_RETRY_S[0]
+    while True:
+        sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
+        sock.settimeout(max(0.001, deadline - time.monotonic()))
+        try:
+            sock.connect(str(path))
+            return sock
+        except BlockingIOError:  # EAGAIN: the backlog is full, the daemon drains it each slice
+            sock.close()
+            if time.monotonic() + pause > deadline:
+                raise NoAnswer(f"gpcd on {path.parent} accepted no connection within "
+                               f"{timeout_s:g} s (its listen backlog stayed full)") from None
+            time.sleep(pause)
+            pause = min(2 * pause, CONNECT_RETRY_S[1])
+        except (FileNotFoundError, ConnectionRefusedError):
+            sock.close()
+            raise NoDaemon(f"no gpcd daemon is running on {path.parent}") from None
+        except PermissionError:
+            sock.close()
+            raise PermissionDenied(f"permission denied: cannot reach {path} (join the daemon's "
+                                   "group, or use sudo)") from None
+        except TimeoutError:
+            sock.close()
+            raise NoAnswer(f"gpcd on {path.parent} accepted no connection within "
+                           f"{timeout_s:g} s") from None
+        except BaseException:
+            sock.close()
+            raise

@@ -222,18 +222,22 @@ class ControlService:
         sup = self.supervisor
         if cmd == "status":
             return {"ok": True, **self.status()}
-        if cmd == "stop":
+        if cmd == "stop":  # the state it stops from: "fault" stays, anything else ends "stopping"
             self.request_stop("gpcd stop")
-            return {"ok": True, "pid": os.getpid()}
+            return {"ok": True, "pid": os.getpid(), "state": sup.state_name,
+                    "fault_reason": sup.fault_reason}
+        # arm and reset are idempotent: a no-op answers ok with "changed": false
         if cmd == "arm":
             if sup.state == FAULT:
                 return {"ok": False, "error": f"in fault ({sup.fault_reason}): gpcd reset first"}
             if not sup.arm():
-                return {"ok": False, "error": f"cannot arm: already {sup.state_name}"}
+                if sup.state == STOPPING:
+                    return {"ok": False, "error": "cannot arm: the daemon is stopping"}
+                return {"ok": True, "state": sup.state_name, "changed": False}
             return {"ok": True, "state": sup.state_name}
         if cmd == "reset":
             if not sup.reset():
-                return {"ok": False, "error": f"nothing to reset: state is {sup.state_name}"}
+                return {"ok": True, "state": sup.state_name, "changed": False}
             if self.state_dir is not None:
                 faultlatch.clear(self.state_dir)
             self.step.reset(self.clock())

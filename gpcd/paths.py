@@ -5,13 +5,17 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from gpcd.config import RuntimeConfig
+if TYPE_CHECKING:  # gpcd.config imports the numerics (scipy): a control command needs none
+    from gpcd.config import RuntimeConfig
 
 PID_FILE = "gpcd.pid"
 SOCKET_FILE = "control.sock"
 FAULT_FILE = "fault.json"
 RUNNING_FILE = "running"
+SYSTEM_RUNTIME_DIR = Path("/run/gpcd")
+"""The system service's runtime directory (systemd's ``RuntimeDirectory=gpcd``)."""
 
 
 def runtime_dir(cfg: RuntimeConfig, environ: Mapping[str, str] = os.environ) -> Path:
@@ -26,6 +30,23 @@ def runtime_dir(cfg: RuntimeConfig, environ: Mapping[str, str] = os.environ) -> 
     if environ.get("XDG_RUNTIME_DIR"):
         return Path(environ["XDG_RUNTIME_DIR"]) / "gpcd"
     return Path(f"/tmp/gpcd-{os.geteuid()}")
+
+
+def control_dir(cfg: RuntimeConfig, environ: Mapping[str, str] = os.environ) -> Path:
+    """Where a command looks for the daemon: :func:`runtime_dir`, except that a non-root
+    operator whose own default directory has no control socket is pointed at the system
+    service's (:data:`SYSTEM_RUNTIME_DIR`) when that exists.
+
+    A config naming ``runtime.runtime_dir``, or ``$RUNTIME_DIRECTORY``, is taken as it is.
+    Whether the system directory can be entered is not checked here: a user outside the
+    service's group is then told "permission denied", not "no daemon".
+    """
+    own = runtime_dir(cfg, environ)
+    if cfg.runtime_dir or environ.get("RUNTIME_DIRECTORY") or os.geteuid() == 0:
+        return own
+    if not os.path.lexists(own / SOCKET_FILE) and os.path.isdir(SYSTEM_RUNTIME_DIR):
+        return SYSTEM_RUNTIME_DIR
+    return own
 
 
 def state_dir(cfg: RuntimeConfig, environ: Mapping[str, str] = os.environ) -> Path:

@@ -137,7 +137,7 @@ def test_sigterm_is_a_safe_stop_and_a_second_start_is_refused(tmp_path: Path,
 
 def test_no_daemon_status_and_stop_say_so_in_one_line(tmp_path: Path) -> None:
     cfg = write_config(tmp_path)
-    for cmd in ("status", "stop", "arm"):
+    for cmd in ("status", "arm"):  # stop with no daemon is 0: tests/test_control_commands.py
         r = gpcd(cmd, "--config", str(cfg))
         assert r.returncode == 1, cmd
         assert r.stderr.count("\n") == 1 and "no gpcd daemon" in r.stderr, r.stderr
@@ -178,7 +178,7 @@ def test_reset_without_a_daemon_clears_the_latch(tmp_path: Path) -> None:
     faultlatch.persist(tmp_path / "state", "wheel speed")
     assert gpcd("reset", "--config", str(cfg)).returncode == 0
     assert faultlatch.load(tmp_path / "state") is None
-    assert gpcd("reset", "--config", str(cfg)).returncode == 1
+    assert gpcd("reset", "--config", str(cfg)).returncode == 0  # nothing latched: idempotent
 
 
 def test_manual_arming_keeps_the_motor_at_zero_until_arm(tmp_path: Path, daemon: Any) -> None:

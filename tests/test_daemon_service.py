@@ -248,7 +248,7 @@ def test_reset_clears_the_latch_and_disarms(tmp_path: Path) -> None:
     assert h.service.handle({"cmd": "arm"})["ok"] is False
     assert h.service.handle({"cmd": "reset"}) == {"ok": True, "state": "disarmed"}
     assert faultlatch.load(tmp_path / "state") is None
-    assert h.service.handle({"cmd": "reset"})["ok"] is False
+    assert h.service.handle({"cmd": "reset"}) == {"ok": True, "state": "disarmed", "changed": False}
     assert h.service.handle({"cmd": "arm"}) == {"ok": True, "state": "idle"}
 
 
