@@ -257,6 +257,7 @@ def test_many_idle_connections_are_evicted_oldest_first(tmp_path: Path) -> None:
     try:
         for _ in range(MAX_PENDING + 10):
             s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+            s.settimeout(3)
             s.connect(str(srv.path))
             idle.append(s)
         for _ in range(20):
