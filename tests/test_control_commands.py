@@ -278,3 +278,22 @@ def test_a_refused_operator_is_told_permission_denied() -> None:
         thread.join()
         server.close()
         shutil.rmtree(folder)
+
+
+def test_stop_reports_a_fault_latched_on_the_way_out(tmp_path: Path, cli: Any,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    """Running when asked, but the exit path latched (a last zero that failed: exit 3): stop
+    reads the latch the daemon left in its state directory and says it ended in fault."""
+    from gpcd.commands import control as commands
+
+    cfg = write_config(tmp_path)
+    answers = {"ok": True, "pid": 4242, "state": "running", "fault_reason": None}
+    monkeypatch.setattr(commands, "request", lambda path, cmd: dict(answers))
+    monkeypatch.setattr(commands, "holder", lambda path: None)
+    r = cli(["stop", "--config", cfg])
+    assert r.status == 0 and "stopped safely from running" in r.out
+    faultlatch.persist(tmp_path / "state", "motor not zeroed at stop: EIO")
+    r = cli(["stop", "--json", "--config", cfg])
+    assert r.status == 0
+    assert json.loads(r.out) == {"pid": 4242, "state": "fault", "previous": "running",
+                                 "fault_reason": "motor not zeroed at stop: EIO"}
