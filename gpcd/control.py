@@ -31,7 +31,9 @@ MAX_BRACKETS = 16
 MAX_PENDING = 32
 """Connections accepted and not yet answered; more wait in the listen backlog."""
 BACKLOG = 128
+"""Connections the kernel queues before clients see EAGAIN (which :func:`request` retries)."""
 ACCEPTS_PER_SLICE = 8
+"""Connections accepted per slice: each costs an accept, a credential check, a read."""
 FIRST_BYTE_TIMEOUT_NS = 200_000_000
 """A client that has sent nothing this long after its accept is dropped [ns]. The client of
 :func:`request` sends its line right after connect, before the daemon even accepts."""
