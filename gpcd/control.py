@@ -263,36 +263,27 @@ class ControlServer:
 def request(path: Path, cmd: str, timeout_s: float = 3.0, **fields: Any) -> dict[str, Any]:
     """Send one request to the daemon at ``path`` and return its answer.
 
-    Raises :class:`NoDaemon`, :class:`PermissionDenied` (the socket's mode, or the daemon's
-    check of our credentials), :class:`NoAnswer` (nothing within ``timeout_s`` [s], a full
-    listen backlog included: connects are retried until then), or :class:`ControlError`.
+    The server acts on a request only once it has all of it, and answers in the same slice,
+    so a connection closed before any answer (dropped while our line was still on its way, a
+    full backlog) was never acted on: it is retried, as a full backlog is, until ``timeout_s``
+    [s]. Raises :class:`NoDaemon`, :class:`PermissionDenied` (the socket's mode, or the
+    daemon's check of our credentials), :class:`NoAnswer` (nothing within ``timeout_s``), or
+    :class:`ControlError`.
     """
     where = path.parent
     deadline = time.monotonic() + timeout_s
-    sock = _connect(path, deadline, timeout_s)
-    data = b""
-    try:
-        try:
-            sock.sendall(json.dumps({"cmd": cmd, **fields}).encode() + b"\n")
-        except ConnectionError:
-            pass  # refused before our line was read: the refusal is still there to be read
-        while b"\n" not in data:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise TimeoutError
-            sock.settimeout(left)
-            chunk = sock.recv(65536)
-            if not chunk:
-                break
-            data += chunk
-    except TimeoutError:
-        raise NoAnswer(f"gpcd on {where} did not answer within {timeout_s:g} s") from None
-    except ConnectionError:  # the daemon exited between connect and answer
-        raise NoDaemon(f"gpcd on {where} went away without answering") from None
-    finally:
-        sock.close()
-    if not data:
-        raise NoDaemon(f"gpcd on {where} closed the connection without answering")
+    line = json.dumps({"cmd": cmd, **fields}).encode() + b"\n"
+    pause = CONNECT_RETRY_S[0]
+    while True:
+        data = _exchange(path, line, deadline, timeout_s)
+        if data:
+            break
+        if time.monotonic() + pause > deadline:
+            raise NoDaemon(f"gpcd on {where} closed the connection without answering")
+        time.sleep(pause)
+        pause = min(2 * pause, CONNECT_RETRY_S[1])
+    if b"\n" not in data:
+        raise NoDaemon(f"gpcd on {where} went away in the middle of its answer")
     try:
         answer = json.loads(data.split(b"\n", 1)[0])
     except ValueError:
@@ -304,6 +295,33 @@ def request(path: Path, cmd: str, timeout_s: float = 3.0, **fields: Any) -> dict
             f"permission denied: gpcd on {where} refuses uid {os.geteuid()} (it accepts root, "
             "its own user and members of its group)")
     return answer
+
+
+def _exchange(path: Path, line: bytes, deadline: float, timeout_s: float) -> bytes:
+    """Connect, send ``line``, read up to the answer's newline; b"" if closed unanswered."""
+    sock = _connect(path, deadline, timeout_s)
+    data = b""
+    try:
+        try:
+            sock.sendall(line)
+        except ConnectionError:
+            pass  # closed before our line was read: a refusal may still be there to be read
+        while b"\n" not in data:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError
+            sock.settimeout(left)
+            chunk = sock.recv(65536)
+            if not chunk:
+                break
+            data += chunk
+    except TimeoutError:
+        raise NoAnswer(f"gpcd on {path.parent} did not answer within {timeout_s:g} s") from None
+    except ConnectionError:  # reset: dropped with our line unread, or the daemon exited
+        pass
+    finally:
+        sock.close()
+    return data
 
 
 def _connect(path: Path, deadline: float, timeout_s: float) -> socket.socket:

@@ -411,3 +411,29 @@ def test_an_operator_finds_the_system_daemon(tmp_path: Path,
     assert paths.control_dir(cfg, {**env, "RUNTIME_DIRECTORY": str(own)}) == own
     monkeypatch.setattr(os, "geteuid", lambda: 0)
     assert paths.control_dir(cfg, env) == paths.runtime_dir(cfg, env)
+
+
+def test_a_connection_dropped_before_its_request_was_read_is_retried(tmp_path: Path) -> None:
+    """Under load a client can lose the first-byte race (or its slot) before its line
+    arrives; the server never acted on it, so the client asks again instead of failing."""
+    path = tmp_path / "r.sock"
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    listener.bind(str(path))
+    listener.listen(4)
+    seen: list[bytes] = []
+
+    def drop_then_answer() -> None:
+        first, _ = listener.accept()
+        first.close()  # dropped unread, as an expired or evicted client is
+        conn, _ = listener.accept()
+        conn.settimeout(2)
+        seen.append(conn.recv(4096))
+        conn.sendall(b'{"ok": true, "second": true}\n')
+        conn.close()
+
+    thread = threading.Thread(target=drop_then_answer, daemon=True)
+    thread.start()
+    assert request(path, "status", timeout_s=3.0) == {"ok": True, "second": True}
+    thread.join()
+    assert seen == [b'{"cmd": "status"}\n']
+    listener.close()
