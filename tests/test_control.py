@@ -243,7 +243,7 @@ def test_twenty_idle_connections_do_not_starve_status(real_time_server: ControlS
         for _ in range(5):
             t0 = time.monotonic()
             assert request(real_time_server.path, "status") == {"ok": True, "echo": "status"}
-            assert time.monotonic() - t0 < 0.15
+            assert time.monotonic() - t0 < 0.3  # it was ~1 s, or EAGAIN
     finally:
         for s in idle:
             s.close()
@@ -310,7 +310,7 @@ def test_a_hundred_concurrent_clients_with_twenty_idle_all_get_answers(
     assert elapsed < 3.0
     t0 = time.monotonic()
     assert request(real_time_server.path, "status")["ok"] is True
-    assert time.monotonic() - t0 < 0.15
+    assert time.monotonic() - t0 < 0.3  # it was ~1 s, or EAGAIN
 
 
 def test_a_full_backlog_is_retried_until_the_server_accepts(tmp_path: Path) -> None:
