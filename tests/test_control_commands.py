@@ -297,3 +297,27 @@ def test_stop_reports_a_fault_latched_on_the_way_out(tmp_path: Path, cli: Any,
     assert r.status == 0
     assert json.loads(r.out) == {"pid": 4242, "state": "fault", "previous": "running",
                                  "fault_reason": "motor not zeroed at stop: EIO"}
+
+
+def test_idle_connections_do_not_lock_an_operator_out_of_a_daemon(tmp_path: Path,
+                                                                  daemon: Any) -> None:
+    cfg = write_config(tmp_path)
+    proc = daemon(cfg)
+    sock = tmp_path / "run" / "control.sock"
+    idle = []
+    for _ in range(20):
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        s.settimeout(1)
+        s.connect(str(sock))
+        idle.append(s)
+    try:
+        time.sleep(0.05)
+        t0 = time.monotonic()
+        assert request(sock, "status")["state"] == "running"
+        assert time.monotonic() - t0 < 0.3  # one slice or two at 100 Hz; it was ~1 s
+        r = gpcd("stop", "--config", cfg)
+        assert r.returncode == 0 and "stopped safely" in r.stdout, r.stderr
+        assert proc.wait(timeout=5) == 0
+    finally:
+        for s in idle:
+            s.close()
