@@ -156,8 +156,12 @@ def test_start_detach_refuses_a_linked_log(
         "sim": {"initial_tilt_deg": 0.0}}))
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / "gpcd.log").symlink_to(victim)
-    r = subprocess.run([*GPCD, "start", "--config", str(cfg), "--detach"], capture_output=True,
-                       text=True, timeout=20)
+    try:
+        r = subprocess.run([*GPCD, "start", "--config", str(cfg), "--detach"],
+                           capture_output=True, text=True, timeout=20)
+    finally:  # a daemon that detached after all must not outlive the test
+        subprocess.run([*GPCD, "stop", "--runtime-dir", str(tmp_path / "run")],
+                       capture_output=True, timeout=20)
     assert r.returncode == 1 and r.stderr.count("\n") == 1, r.stderr
     assert "symbolic link" in r.stderr and "gpcd.log" in r.stderr
     assert unchanged(victim)
