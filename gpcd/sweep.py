@@ -460,7 +460,7 @@ def map_figure(results: Sequence[SweepResult], titles: Sequence[str],
         ax.set_xlabel(LABELS.get(r.x.name, r.x.name))
         ax.set_ylabel(LABELS.get(r.y.name, r.y.name))
         fell, over = codes.count(1), codes.count(2)
-        ax.set_title(f"{title}: {int(r.stable_grid().sum())} stable, {fell} fell, {over} wheel "
+        ax.set_title(f"{title}\n{int(r.stable_grid().sum())} stable, {fell} fell, {over} wheel "
                      f"overspeed of {len(r.points)}", fontsize=10)
     if image is not None:
         fig.colorbar(image, ax=list(axes[0]), label="settling time [s] (stable points)")
