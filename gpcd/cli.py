@@ -150,7 +150,7 @@ def _message(exc: BaseException, prog: str) -> str:
 
 
 _NUMERICS_KEYS = {"gpcd.estimator": "estimator", "gpcd.gpc": "controller", "gpcd.lqr": "controller",
-                  "gpcd.design": "controller", "gpcd.model": "plant", "sim": "sim"}
+                  "gpcd.gain": "controller", "gpcd.model": "plant", "sim": "sim"}
 """The module whose numerics failed → the config section whose values drove them."""
 
 

@@ -10,8 +10,8 @@ from typing import Any
 
 from drivers.base import Driver, DriverContext
 from drivers.registry import Drivers, build, build_all
-from gpcd.clock import VirtualClock
 from gpcd.config import Config, DriverSpec, parse
+from gpcd.runtime.clock import VirtualClock
 from sim.emulator import Emulator, EmulatorOptions
 
 

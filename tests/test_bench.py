@@ -10,12 +10,12 @@ from typing import Any
 
 import pytest
 
-from gpcd import bench
 from gpcd.cli import main
+from gpcd.tools import bench
 
 
 def report(late_share: float, overruns: int) -> dict[str, Any]:
-    """A :func:`gpcd.bench.run` report with the daemon loop's late share and overruns."""
+    """A :func:`gpcd.tools.bench.run` report with the daemon loop's late share and overruns."""
     part = {"cycles": 1000, "wake_latency_us": {"p50": 1.0, "p99": 5.0, "max": 9.0},
             "late_share": late_share}
     return {"period_s": 0.01, "horizon": 40, "duration_s": 1.0, "late_threshold_us": 1000.0,

@@ -1,4 +1,4 @@
-"""gpcd.calibrate: a known inclinometer bias in sim is recovered from the wheel's drift."""
+"""gpcd.tools.calibrate: a known inclinometer bias in sim is recovered from the wheel's drift."""
 
 from __future__ import annotations
 
@@ -9,18 +9,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gpcd import simulate
-from gpcd.calibrate import (
+from gpcd.cli import main
+from gpcd.config import parse
+from gpcd.gain import gain_for
+from gpcd.model import PlantParams, discrete_model
+from gpcd.tools import simulate
+from gpcd.tools.calibrate import (
     CalibrationError,
     drift_per_degree,
     estimate_bias,
     read_telemetry,
     steady_rows,
 )
-from gpcd.cli import main
-from gpcd.config import parse
-from gpcd.design import gain_for
-from gpcd.model import PlantParams, discrete_model
 
 BIASED = """
 estimator: {kind: %s}
@@ -104,8 +104,8 @@ def test_the_kalman_loop_ratio_of_a_rig_config_runs_on_sim_drivers() -> None:
     is still found, by simulating the same loop on the sim drivers."""
     from dataclasses import replace
 
-    from gpcd.calibrate import simulated_drift_per_degree
     from gpcd.config import load
+    from gpcd.tools.calibrate import simulated_drift_per_degree
 
     rig = load(Path(__file__).resolve().parent.parent / "config" / "rig.yaml")
     rig = replace(rig, estimator=replace(rig.estimator, kind="kalman"))

@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 
-from gpcd.control import (
+from gpcd.runtime.control_socket import (
     FIRST_BYTE_TIMEOUT_NS,
     MAX_PENDING,
     ControlError,
@@ -24,7 +24,7 @@ from gpcd.control import (
     NoDaemon,
     request,
 )
-from gpcd.pidfile import AlreadyRunning, PidFile, holder
+from gpcd.runtime.pidfile import AlreadyRunning, PidFile, holder
 
 
 def echo(req: dict[str, Any]) -> dict[str, Any]:
@@ -391,8 +391,8 @@ def test_a_socket_we_cannot_reach_is_permission_denied_not_no_daemon(tmp_path: P
 def test_an_operator_finds_the_system_daemon(tmp_path: Path,
                                              monkeypatch: pytest.MonkeyPatch) -> None:
     """Non-root, no socket in the own runtime directory: the system service's is used."""
-    from gpcd import paths
     from gpcd.config import RuntimeConfig
+    from gpcd.runtime import paths
 
     system = tmp_path / "run-gpcd"
     monkeypatch.setattr(paths, "SYSTEM_RUNTIME_DIR", system)

@@ -21,10 +21,10 @@ from typing import Any
 import pytest
 import yaml
 
-from gpcd import faultlatch
 from gpcd.cli import main as cli_main
 from gpcd.commands.control import print_status
-from gpcd.control import ControlError, ControlServer, request
+from gpcd.runtime import faultlatch
+from gpcd.runtime.control_socket import ControlError, ControlServer, request
 
 GPCD = [sys.executable, "-m", "gpcd"]
 

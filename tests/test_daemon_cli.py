@@ -17,9 +17,9 @@ from typing import Any
 import pytest
 import yaml
 
-from gpcd import faultlatch
 from gpcd.cli import main as cli_main
-from gpcd.control import NoDaemon, request
+from gpcd.runtime import faultlatch
+from gpcd.runtime.control_socket import NoDaemon, request
 
 GPCD = [sys.executable, "-m", "gpcd"]
 

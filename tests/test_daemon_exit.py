@@ -13,9 +13,9 @@ from test_daemon_service import Harness
 
 from drivers.base import DriverContext
 from drivers.registry import Drivers, build_all
-from gpcd import daemon, faultlatch, logs
 from gpcd.config import Config, from_mapping
-from gpcd.paths import RUNNING_FILE
+from gpcd.runtime import daemon, faultlatch, logs
+from gpcd.runtime.paths import RUNNING_FILE
 from sim.drivers import SimMotor
 
 

@@ -12,14 +12,14 @@ import pytest
 
 from drivers.base import DriverContext, Sample
 from drivers.registry import Drivers, build_all
-from gpcd import faultlatch
-from gpcd.clock import VirtualClock
 from gpcd.config import Config, from_mapping
-from gpcd.daemon import ControlService
-from gpcd.loop import Loop, LoopStats
+from gpcd.runtime import faultlatch
+from gpcd.runtime.clock import VirtualClock
+from gpcd.runtime.daemon import ControlService
+from gpcd.runtime.loop import Loop, LoopStats
+from gpcd.runtime.sdnotify import Notifier
+from gpcd.runtime.telemetry import CsvWriter, TelemetryRing
 from gpcd.safety import Supervisor
-from gpcd.sdnotify import Notifier
-from gpcd.telemetry import CsvWriter, TelemetryRing
 
 PERIOD_NS = 10_000_000
 

@@ -8,10 +8,10 @@ import pytest
 
 from drivers.base import DriverContext
 from drivers.registry import build_all
-from gpcd.clock import VirtualClock
 from gpcd.config import Disturbance, parse
 from gpcd.configreader import ConfigError
 from gpcd.model import PlantParams
+from gpcd.runtime.clock import VirtualClock
 from sim.disturbances import schedule
 
 

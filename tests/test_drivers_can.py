@@ -20,10 +20,10 @@ from drivertools import make
 from drivers import canopen
 from drivers.can_encoder import CanEncoder
 from drivers.can_motor import CanMotor
-from gpcd.clock import VirtualClock
 from gpcd.config import Config, DriversConfig, DriverSpec, MotorConfig
 from gpcd.configreader import ConfigError
 from gpcd.estimator import DifferenceChannel
+from gpcd.runtime.clock import VirtualClock
 
 NODE = 3
 

@@ -12,8 +12,8 @@ from drivertools import make
 
 from drivers.base import DriverError
 from drivers.counter import CounterEncoder
-from gpcd.clock import VirtualClock
 from gpcd.configreader import ConfigError
+from gpcd.runtime.clock import VirtualClock
 
 
 def counter_dir(tmp_path: Path, count: int, ceiling: int | None = 65535, floor: int | None = None,

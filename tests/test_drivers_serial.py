@@ -15,8 +15,8 @@ from drivertools import make
 from drivers.base import DriverError
 from drivers.frames import BinaryFormat, encode_ascii, encode_binary
 from drivers.serial_inclinometer import SerialInclinometer
-from gpcd.clock import VirtualClock
 from gpcd.configreader import ConfigError
+from gpcd.runtime.clock import VirtualClock
 
 BINARY = {"format": "binary", "header": "55 53", "frame_length": 8,
           "field": {"offset": 2, "type": "int16le", "scale": 0.01}, "checksum": "crc16-modbus"}

@@ -1,9 +1,8 @@
 """The rig emulator behind the real drivers, in process and in lockstep on a virtual clock.
 
-The same controller step as the daemon (``gpcd.cycle``) runs on drivers built from the config
-the emulator emits: serial on its pty, counter and IIO DAC on its folders; and, on python-can's
-virtual bus, the CAN encoder and motor against an emulated CANopen drive.
-"""
+The same controller step as the daemon (``gpcd.runtime.cycle``) runs on drivers built from the
+config the emulator emits: serial on its pty, counter and IIO DAC on its folders; and, on
+python-can's virtual bus, the CAN encoder and motor against an emulated CANopen drive."""
 
 from __future__ import annotations
 
@@ -30,12 +29,12 @@ from drivertools import GPCD, close_rig, emulated_rig, wait_for_frames
 from drivers import canopen
 from drivers.base import DriverContext, Inclinometer, Sample
 from drivers.registry import Drivers, build
-from gpcd.clock import VirtualClock
 from gpcd.config import Config, load, parse
-from gpcd.cycle import Cycle, make_step
-from gpcd.design import gain_for
+from gpcd.gain import gain_for
+from gpcd.runtime.clock import VirtualClock
+from gpcd.runtime.cycle import Cycle, make_step
+from gpcd.runtime.telemetry import TelemetryRing
 from gpcd.safety import FAULT, RUNNING, Supervisor
-from gpcd.telemetry import TelemetryRing
 from sim.emulator import (
     COUNTER_CEILING,
     COUNTS_PER_REV,

@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 
 from drivers.base import Sample
-from gpcd import simulate
 from gpcd.config import EstimatorConfig, parse
 from gpcd.estimator import (
     DifferenceEstimator,
@@ -19,6 +18,7 @@ from gpcd.estimator import (
     make_estimator,
 )
 from gpcd.model import PlantParams
+from gpcd.tools import simulate
 
 PERIOD_NS = 1_000_000
 

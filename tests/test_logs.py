@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from gpcd import faultlatch, logs
-from gpcd.paths import RUNNING_FILE
+from gpcd.runtime import faultlatch, logs
+from gpcd.runtime.paths import RUNNING_FILE
 
 GPCD = [sys.executable, "-m", "gpcd"]
 
@@ -82,7 +82,7 @@ def test_under_journald_every_line_carries_its_priority(tmp_path: Path) -> None:
 
 def test_a_librarys_stderr_under_journald_is_an_error_line(tmp_path: Path) -> None:
     out = tmp_path / "journal"
-    code = ("import sys, warnings; from gpcd import logs; logs.journal_streams(); "
+    code = ("import sys, warnings; from gpcd.runtime import logs; logs.journal_streams(); "
             "warnings.warn('deprecated thing'); print('two\\nlines', file=sys.stderr); "
             "print('<4>already prefixed', file=sys.stderr); print('plain out')")
     with open(out, "w") as f:
@@ -101,7 +101,7 @@ def test_not_on_the_journal_no_prefix(tmp_path: Path) -> None:
     with open(out, "w") as f:
         env = {**os.environ, "JOURNAL_STREAM": "1:1"}
         subprocess.run([sys.executable, "-c",
-                        "from gpcd import logs; logs.journal_streams(); logs.configure(); "
+                        "from gpcd.runtime import logs; logs.journal_streams(); logs.configure(); "
                         "logs.get().error('fault')"], stdout=f, env=env, check=True)
     assert json.loads(out.read_text())["event"] == "fault"
 
@@ -109,7 +109,7 @@ def test_not_on_the_journal_no_prefix(tmp_path: Path) -> None:
 def test_the_detached_log_rotates(tmp_path: Path) -> None:
     """A log on fds 1 and 2 past max_bytes moves to .1 and a new file takes both fds."""
     log = tmp_path / "gpcd.log"
-    code = (f"import os, sys; from pathlib import Path; from gpcd import logs\n"
+    code = (f"import os, sys; from pathlib import Path; from gpcd.runtime import logs\n"
             f"fd = os.open({str(log)!r}, os.O_WRONLY | os.O_CREAT | os.O_APPEND)\n"
             f"os.dup2(fd, 1); os.dup2(fd, 2)\n"
             f"logs.configure(sys.stdout, json_lines=True, rotate=Path({str(log)!r}),"

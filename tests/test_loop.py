@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from gpcd.clock import VirtualClock
-from gpcd.loop import Loop, LoopStats, percentiles
+from gpcd.runtime.clock import VirtualClock
+from gpcd.runtime.loop import Loop, LoopStats, percentiles
 
 PERIOD = 1_000_000
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from gpcd.config import parse
-from gpcd.design import gain_for
+from gpcd.gain import gain_for
 from gpcd.gpc import UnstableGainError, extended_model
 from gpcd.lqr import compute_lqr_gain, stage_weight
 from gpcd.model import PlantParams, discrete_model

@@ -1,5 +1,5 @@
-"""``gpcd plot`` (gpcd.plot): a PNG of the paper's Fig. 7 panels from one run, several overlaid as
-in Fig. 8, and every bad input refused in one line with exit 2."""
+"""``gpcd plot`` (gpcd.tools.plot): a PNG of the paper's Fig. 7 panels from one run, several
+overlaid as in Fig. 8, and every bad input refused in one line with exit 2."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gpcd.plot import read_run
+from gpcd.tools.plot import read_run
 
 Cli = Callable[[list[Any]], Any]
 """The ``cli`` fixture of conftest.py: runs gpcd in-process, returns (status, out, err)."""
@@ -158,7 +158,7 @@ def test_panels_say_estimate_show_the_truth_and_mark_the_voltage_limit(runs: lis
                                                                        ) -> None:
     import matplotlib.pyplot as plt
 
-    from gpcd.plot import figure
+    from gpcd.tools.plot import figure
 
     run = read_run(runs[0])
     assert "theta1_dot_true" in run

@@ -1,5 +1,5 @@
-"""gpcd.rt: SCHED_FIFO on the loop thread only, mlockall, CPU affinity, the frozen collector;
-each refusal one warning, then run on.
+"""gpcd.runtime.rt: SCHED_FIFO on the loop thread only, mlockall, CPU affinity, the frozen
+collector; each refusal one warning, then run on.
 
 The granted paths need root (or CAP_SYS_NICE and CAP_IPC_LOCK), as on the test machine; they
 run in a subprocess so that this process is neither left FIFO nor locked.
@@ -17,12 +17,12 @@ import textwrap
 
 import pytest
 
-from gpcd import rt
 from gpcd.config import RealtimeConfig
+from gpcd.runtime import rt
 
 _CHILD = textwrap.dedent("""
     import gc, json, os, sys, threading
-    from gpcd import rt
+    from gpcd.runtime import rt
     from gpcd.config import RealtimeConfig
 
     def vm_locked_kib():

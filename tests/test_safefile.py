@@ -13,10 +13,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from gpcd import faultlatch, safefile
-from gpcd.paths import FAULT_FILE, PID_FILE, RUNNING_FILE
-from gpcd.pidfile import AlreadyRunning, PidFile, read_pid
-from gpcd.telemetry import CsvWriter, TelemetryRing
+from gpcd.runtime import faultlatch, safefile
+from gpcd.runtime.paths import FAULT_FILE, PID_FILE, RUNNING_FILE
+from gpcd.runtime.pidfile import AlreadyRunning, PidFile, read_pid
+from gpcd.runtime.telemetry import CsvWriter, TelemetryRing
 
 GPCD = [sys.executable, "-m", "gpcd"]
 needs_root = pytest.mark.skipif(os.geteuid() != 0, reason="chown to another uid needs root")
@@ -188,8 +188,8 @@ def test_the_daemons_telemetry_is_guarded_a_users_output_is_not(tmp_path: Path,
                                                                  victim: Path) -> None:
     """The daemon's telemetry link (keep: 0) is replaced, the file it pointed at untouched;
     an unguarded writer (``simulate --out`` to a link such as /dev/stdout) writes through."""
-    from gpcd import daemon, logs
     from gpcd.config import from_mapping
+    from gpcd.runtime import daemon, logs
 
     link = tmp_path / "telemetry.csv"
     link.symlink_to(victim)

@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gpcd import simulate
 from gpcd.cli import main
 from gpcd.config import load
-from gpcd.design import gain_for
+from gpcd.gain import gain_for
+from gpcd.tools import simulate
 
 CONFIG = Path(__file__).resolve().parent.parent / "config"
 

@@ -1,5 +1,5 @@
-"""gpcd.sdnotify against a fake NOTIFY_SOCKET: a datagram socket bound in a temporary folder,
-or under an abstract name, standing in for systemd."""
+"""gpcd.runtime.sdnotify against a fake NOTIFY_SOCKET: a datagram socket bound in a temporary
+folder, or under an abstract name, standing in for systemd."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from types import FrameType
 
 import pytest
 
-from gpcd.sdnotify import Notifier, parse_address, ping_interval_ns
+from gpcd.runtime.sdnotify import Notifier, parse_address, ping_interval_ns
 
 
 class Receiver:

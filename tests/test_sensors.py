@@ -10,8 +10,8 @@ import pytest
 
 from drivers.base import DriverContext, Sample
 from drivers.registry import build_all
-from gpcd.clock import VirtualClock
 from gpcd.config import DriveModel, EncoderModel, InclinometerModel, parse
+from gpcd.runtime.clock import VirtualClock
 from sim.sensors import DriveSim, EncoderSim, InclinometerSim, NoiseBlock
 
 
@@ -168,10 +168,10 @@ def test_the_phase_of_the_low_pass_matches_the_closed_form() -> None:
 def test_a_realistic_rig_cycle_keeps_no_allocations() -> None:
     # The per-cycle path with the models on: sensors at their rates, drive, pushes and a mass,
     # and the Kalman estimator; noise blocks are refilled on the way (4096 draws each).
-    from gpcd.cycle import Cycle, make_step
-    from gpcd.design import gain_for
+    from gpcd.gain import gain_for
+    from gpcd.runtime.cycle import Cycle, make_step
+    from gpcd.runtime.telemetry import TelemetryRing
     from gpcd.safety import Supervisor
-    from gpcd.telemetry import TelemetryRing
 
     config = parse("""
 estimator: {kind: kalman}

@@ -9,8 +9,8 @@ import pytest
 
 from drivers.base import DriverContext, Inclinometer, MotorOutput, WheelEncoder
 from drivers.registry import build_all
-from gpcd.clock import VirtualClock
 from gpcd.config import Config, parse
+from gpcd.runtime.clock import VirtualClock
 from sim.plant import Plant
 
 MS = 1_000_000

@@ -1,6 +1,6 @@
-"""gpcd.simulate and ``gpcd simulate``: the paper's §4 scenarios on the nonlinear plant, a fall as
-a result, the JSON summary contract and the telemetry CSV — summaries re-derived here from the
-telemetry, never compared with an earlier run's output."""
+"""gpcd.tools.simulate and ``gpcd simulate``: the paper's §4 scenarios on the nonlinear plant, a
+fall as a result, the JSON summary contract and the telemetry CSV — summaries re-derived here from
+the telemetry, never compared with an earlier run's output."""
 
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import pytest
 
 from gpcd.config import parse
 from gpcd.configreader import ConfigError
-from gpcd.simulate import SimRun, run
+from gpcd.tools.simulate import SimRun, run
 
 Cli = Callable[[list[Any]], Any]
 """The ``cli`` fixture of conftest.py: runs gpcd in-process, returns (status, out, err)."""
@@ -263,14 +263,14 @@ def test_the_online_summary_does_not_depend_on_the_chunk(chunk: int,
                                                          monkeypatch: pytest.MonkeyPatch) -> None:
     """The summary is taken in a chunk of rows at a time; any chunk gives the figures of one
     chunk holding the whole run — settled, a last second that is not, a fall, a push at the end."""
-    import gpcd.simulate
+    import gpcd.tools.simulate
 
     cases = [(5.0, "", ""), (1.5, "", ""), (3.0, "initial_tilt_deg: 30", ""),
              (2.0, "disturbances: [{kind: impulse, start_s: 1.98, duration_s: 0.02, "
                    "torque_nm: 3}]", "")]
     for duration, sim, other in cases:
         whole = simulate(duration, sim, other)
-        monkeypatch.setattr(gpcd.simulate, "CHUNK", chunk)
+        monkeypatch.setattr(gpcd.tools.simulate, "CHUNK", chunk)
         chunked = simulate(duration, sim, other)
         monkeypatch.undo()
         assert chunked.summary == whole.summary, (duration, sim)

@@ -1,4 +1,4 @@
-"""gpcd.sweep: grids, parameters, exact reproduction from the seed, and the executors."""
+"""gpcd.tools.sweep: grids, parameters, exact reproduction from the seed, and the executors."""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ from typing import Any
 
 import pytest
 
-from gpcd import simulate
 from gpcd.cli import main
 from gpcd.config import parse
 from gpcd.configreader import ConfigError
-from gpcd.sweep import (
+from gpcd.tools import simulate
+from gpcd.tools.sweep import (
     GAIN_REFUSED,
     Axis,
     SweepError,
@@ -175,7 +175,7 @@ def test_a_wheel_overspeed_is_not_a_fall_on_the_map() -> None:
     import matplotlib.pyplot as plt
     from matplotlib.colors import to_rgba
 
-    from gpcd.sweep import OUTCOMES, Point, SweepResult, map_figure, outcome
+    from gpcd.tools.sweep import OUTCOMES, Point, SweepResult, map_figure, outcome
 
     def point(i: int, stable: bool, fault: str | None) -> Point:
         return Point(i, float(i), 0.0, 0, stable, fault, 1.0 if stable else None, 0.0, 0.0, 0.0)
@@ -317,9 +317,9 @@ def test_a_killed_sweep_leaves_no_worker(tmp_path: Path) -> None:
 def test_the_outputs_are_checked_before_the_sweep_runs(
         option: str, name: str, words: str, tmp_path: Path,
         capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch) -> None:
-    import gpcd.sweep
+    import gpcd.tools.sweep
 
-    monkeypatch.setattr(gpcd.sweep, "run_sweep", lambda *a, **k: pytest.fail("it ran"))
+    monkeypatch.setattr(gpcd.tools.sweep, "run_sweep", lambda *a, **k: pytest.fail("it ran"))
     target = tmp_path / name
     assert main(["sweep", "--x", "lambda=40", "--y", "horizon=40", "--quiet", option,
                  str(target)]) == 2

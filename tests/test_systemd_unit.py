@@ -132,7 +132,7 @@ def test_privileges_are_two_capabilities_and_the_rt_limits(
 
 
 def test_no_process_wide_real_time_policy(service: list[tuple[str, str]]) -> None:
-    # It would make every thread FIFO; gpcd.rt sets FIFO on the loop thread alone.
+    # It would make every thread FIFO; gpcd.runtime.rt sets FIFO on the loop thread alone.
     keys = {k for k, _ in service}
     assert not keys & {"CPUSchedulingPolicy", "CPUSchedulingPriority", "CPUAffinity"}
 
@@ -165,7 +165,7 @@ def test_sysusers_snippet_creates_the_service_user(tmp_path: Path) -> None:
 # python-can, ctypes), apply the real-time settings, compute a gain and run the controller.
 _DAEMON_WORK = textwrap.dedent("""
     import json, mmap, os, sys
-    from gpcd import rt, sdnotify
+    from gpcd.runtime import rt, sdnotify
     from gpcd.cli import main
     from gpcd.config import RealtimeConfig
     import can, serial

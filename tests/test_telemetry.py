@@ -1,6 +1,6 @@
-"""gpcd.telemetry: the preallocated ring and the CSV writer — rows in order, none lost while the
-ring holds them, losses counted when it does not, and size rotation that keeps ``keep`` old files
-with every row exactly once across them."""
+"""gpcd.runtime.telemetry: the preallocated ring and the CSV writer — rows in order, none lost while
+the ring holds them, losses counted when it does not, and size rotation that keeps ``keep`` old
+files with every row exactly once across them."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from gpcd.runtime.telemetry import BASE_COLUMNS, TRUTH_COLUMNS, CsvWriter, TelemetryRing
 from gpcd.safety import FAULT, RUNNING
-from gpcd.telemetry import BASE_COLUMNS, TRUTH_COLUMNS, CsvWriter, TelemetryRing
 
 
 def put(ring: TelemetryRing, n: int) -> None:
@@ -149,7 +149,7 @@ def test_rotation_drops_the_oldest_files_beyond_keep(tmp_path: Path, keep: int) 
 
 def test_a_new_writer_keeps_the_last_runs_file(tmp_path: Path) -> None:
     """A restart (after a fault, say) must not overwrite the run it follows: it is shifted to .1."""
-    from gpcd.telemetry import CsvWriter, TelemetryRing
+    from gpcd.runtime.telemetry import CsvWriter, TelemetryRing
 
     path = tmp_path / "t.csv"
     path.write_text("cycle,t\n0,0\n")
@@ -187,7 +187,7 @@ def test_a_long_rotation_is_spread_over_bounded_drains(tmp_path: Path,
     every row is there exactly once, in order."""
     import os
 
-    from gpcd import telemetry
+    from gpcd.runtime import telemetry
 
     path = tmp_path / "run.csv"
     for n in range(1, 301):

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import yaml
 
-from gpcd import bench
 from gpcd.config import from_mapping
+from gpcd.tools import bench
 
 
 def test_daemon_jitter_against_a_bare_loop_at_1khz() -> None:

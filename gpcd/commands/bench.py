@@ -6,7 +6,6 @@ import argparse
 import sys
 from typing import Any
 
-from gpcd import bench
 from gpcd.cli import (
     EXIT_FAILURE,
     EXIT_OK,
@@ -16,6 +15,7 @@ from gpcd.cli import (
     positive_float,
     print_json,
 )
+from gpcd.tools import bench
 
 
 def _share(text: str) -> float:

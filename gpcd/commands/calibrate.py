@@ -1,5 +1,5 @@
 """``gpcd calibrate [RUN.csv] [--settle S] [--json]``: the inclinometer's mounting bias from the
-wheel's steady drift in a run (:mod:`gpcd.calibrate`), and the ``offset_deg`` that cancels it.
+wheel's steady drift in a run (:mod:`gpcd.tools.calibrate`), and the ``offset_deg`` that cancels it.
 
 Without RUN.csv the config is simulated (``--duration``), which is how it is tested: a sim with a
 known ``sim.sensor_model.inclinometer.bias_deg`` must give it back.
@@ -11,17 +11,17 @@ import argparse
 
 import numpy as np
 
-from gpcd import simulate
-from gpcd.calibrate import (
+from gpcd.cli import EXIT_OK, UsageError, add_common, config_of, positive_float, print_json
+from gpcd.gain import gain_for
+from gpcd.safety import RUNNING
+from gpcd.tools import simulate
+from gpcd.tools.calibrate import (
     CalibrationError,
     estimate_bias,
     read_telemetry,
     simulated_drift_per_degree,
     steady_rows,
 )
-from gpcd.cli import EXIT_OK, UsageError, add_common, config_of, positive_float, print_json
-from gpcd.design import gain_for
-from gpcd.safety import RUNNING
 
 MAX_DURATION_S = 3600.0
 """The longest simulated calibration run [s]: its rows are kept, about 40 MB an hour at 100 Hz."""

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from gpcd import faultlatch, paths
 from gpcd.cli import (
     EXIT_FAULT,
     EXIT_OK,
@@ -25,8 +24,9 @@ from gpcd.cli import (
     config_of,
     print_json,
 )
-from gpcd.control import ControlError, NoDaemon, request
-from gpcd.pidfile import holder
+from gpcd.runtime import faultlatch, paths
+from gpcd.runtime.control_socket import ControlError, NoDaemon, request
+from gpcd.runtime.pidfile import holder
 
 STOP_TIMEOUT_S = 10.0
 """How long ``stop`` waits for the daemon to release its pid file [s]."""
@@ -67,7 +67,7 @@ class Target:
 
 
 def target(args: argparse.Namespace) -> Target:
-    """``--runtime-dir`` as given, else the config's (:func:`gpcd.paths.control_dir`)."""
+    """``--runtime-dir`` as given, else the config's (:func:`gpcd.runtime.paths.control_dir`)."""
     if args.runtime_dir:
         if args.config:
             raise UsageError("--runtime-dir and --config exclude each other")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from gpcd.cli import EXIT_OK, add_common, config_of, print_json
-from gpcd.design import gain_for
+from gpcd.gain import gain_for
 from gpcd.gpc import STATE_NAMES
 
 

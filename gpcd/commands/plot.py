@@ -43,7 +43,7 @@ def main(args: argparse.Namespace) -> int:
     check_output(args.output, args.runs)  # before matplotlib, which takes a second to load
     voltage_limit = config_of(args).motor.voltage_limit
     try:
-        from gpcd import plot
+        from gpcd.tools import plot
     except ImportError:
         raise RuntimeFailure("gpcd plot needs matplotlib: pip install 'gpcd[plot]'") from None
     plot.plot_runs(args.runs, args.output, labels=args.label, title=args.title,

@@ -6,8 +6,8 @@ import argparse
 import sys
 import time
 
-from gpcd import simulate
 from gpcd.cli import EXIT_OK, add_common, config_of, positive_float, print_json
+from gpcd.tools import simulate
 
 PROGRESS_AFTER_S = 2.0
 """Wall-clock seconds before a run shows its progress on stderr (a shorter one shows none)."""

@@ -6,10 +6,10 @@ import argparse
 import os
 import sys
 
-from gpcd import daemon, logs, paths, safefile
 from gpcd.cli import RuntimeFailure, add_common, config_of, positive_float
 from gpcd.config import Config
-from gpcd.pidfile import AlreadyRunning
+from gpcd.runtime import daemon, logs, paths, safefile
+from gpcd.runtime.pidfile import AlreadyRunning
 
 LOG_FILE = "gpcd.log"
 """The detached daemon's log, in the runtime directory."""

@@ -1,5 +1,5 @@
 """``gpcd sweep --x NAME=A:B:N --y NAME=A:B:N``: a robustness map of the config, each grid point
-a full nonlinear simulation (:mod:`gpcd.sweep`), on all cores or on a Dask cluster."""
+a full nonlinear simulation (:mod:`gpcd.tools.sweep`), on all cores or on a Dask cluster."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from importlib import resources
 from pathlib import Path
 from types import FrameType
 
-from gpcd import sweep
 from gpcd.cli import (
     EXIT_OK,
     RuntimeFailure,
@@ -23,6 +22,7 @@ from gpcd.cli import (
 )
 from gpcd.commands.plot import check_output
 from gpcd.config import DEFAULT_CONFIG
+from gpcd.tools import sweep
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

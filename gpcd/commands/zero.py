@@ -14,9 +14,9 @@ import time
 from pathlib import Path
 from typing import cast
 
-from gpcd import paths
 from gpcd.cli import EXIT_OK, RuntimeFailure, add_common, config_of, print_json
-from gpcd.pidfile import holder
+from gpcd.runtime import paths
+from gpcd.runtime.pidfile import holder
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]

@@ -10,7 +10,7 @@ import fcntl
 import os
 from pathlib import Path
 
-from gpcd import safefile
+from gpcd.runtime import safefile
 
 
 class AlreadyRunning(Exception):

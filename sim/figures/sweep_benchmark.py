@@ -1,6 +1,6 @@
 """Benchmark (not a test): a 20 × 20 sweep on 1 worker against 2 (or ``--workers``).
 
-    python -m sim.sweep_benchmark [--points 20] [--duration 5] [--repeat 3] [--workers 2]
+    python -m sim.figures.sweep_benchmark [--points 20] [--duration 5] [--repeat 3] [--workers 2]
 
 Runs ΔI × initial tilt with the default config on a process pool, alternating the worker counts
 ``--repeat`` times so a passing load on a shared machine hits both alike, and prints each wall
@@ -15,7 +15,7 @@ import os
 import sys
 import time
 
-from gpcd.sweep import Axis, run_sweep
+from gpcd.tools.sweep import Axis, run_sweep
 
 
 def _axis(name: str, lo: float, hi: float, n: int) -> Axis:

@@ -10,8 +10,8 @@ from gpcd.config import Config
 from gpcd.controller import ControllerStep
 from gpcd.estimator import make_estimator
 from gpcd.gpc import Gain
+from gpcd.runtime.telemetry import TelemetryRing
 from gpcd.safety import Limits, Supervisor
-from gpcd.telemetry import TelemetryRing
 
 
 def make_step(config: Config, gain: Gain, supervisor: Supervisor) -> ControllerStep:

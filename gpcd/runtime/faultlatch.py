@@ -13,8 +13,8 @@ import os
 import time
 from pathlib import Path
 
-from gpcd import safefile
-from gpcd.paths import FAULT_FILE, RUNNING_FILE
+from gpcd.runtime import safefile
+from gpcd.runtime.paths import FAULT_FILE, RUNNING_FILE
 
 MAX_BYTES = 1 << 16
 """A latch is a short JSON object; more is not read [bytes]."""

@@ -1,6 +1,6 @@
 """README figure: the wheel's steady drift under a persistent load, and under a sensor bias.
 
-    python -m sim.drift_figure
+    python -m sim.figures.drift_figure
 
 simulates ``config/paper-5.2-mass.yaml`` (an off-axis mass from 5 s on) and the same rig with a
 1° inclinometer bias instead, and writes ``sim/figures/persistent-load.png``: θ1, θ̇2 and u with
@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from gpcd import simulate
 from gpcd.config import Config, load
-from gpcd.design import gain_for
+from gpcd.gain import gain_for
+from gpcd.tools import simulate
 
-ROOT = Path(__file__).resolve().parent.parent
-FIGURES = Path(__file__).resolve().parent / "figures"
+ROOT = Path(__file__).resolve().parents[2]
+FIGURES = Path(__file__).resolve().parent
 
 
 def predicted_load(config: Config) -> tuple[float, float]:

@@ -1,13 +1,12 @@
 """Robustness maps (``gpcd sweep``): a grid over two parameters, a full nonlinear simulation each.
 
-Every point is :func:`gpcd.simulate.run` on the base config with the two parameters set — and, for
-``initial_tilt_deg``, the engage window widened to the tilt, since a start outside it would never
-engage. Points run in parallel through any :class:`concurrent.futures.Executor`: a
+Every point is :func:`gpcd.tools.simulate.run` on the base config with the two parameters set — and,
+for ``initial_tilt_deg``, the engage window widened to the tilt, since a start outside it would
+never engage. Points run in parallel through any :class:`concurrent.futures.Executor`: a
 :class:`~concurrent.futures.ProcessPoolExecutor` on all cores by default, or a Dask distributed
 client's ``get_executor()`` for a cluster. The config travels as its YAML text (small, and parsed
-the same way everywhere); each point's noise seed is derived from ``sim.seed`` and the point's
-index alone, so a sweep reproduces exactly whatever the executor, the worker count or the order.
-"""
+the same way everywhere); each point's noise seed is derived from ``sim.seed`` and the point's index
+alone, so a sweep reproduces exactly whatever the executor, the worker count or the order."""
 
 from __future__ import annotations
 
@@ -25,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from gpcd.config import Config, parse
-from gpcd.design import GainRefused
+from gpcd.gain import GainRefused
 
 PARAMETERS: dict[str, str] = {
     "inertia_error": "ΔI of eq (14) in the plant, a fraction (sim.inertia_error)",
@@ -175,7 +174,7 @@ class Point:
 def simulate_point(base: Config, x_name: str, y_name: str, duration_s: float, index: int,
                    x: float, y: float) -> Point:
     """Run one point; a gain that the design refuses is an unstable point, not an error."""
-    from gpcd import simulate
+    from gpcd.tools import simulate
 
     config = apply(apply(base, x_name, x), y_name, y)
     seed = point_seed(base.sim.seed, index)

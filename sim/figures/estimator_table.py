@@ -1,6 +1,6 @@
 """README estimator table: each estimator at rest with realistic sensor noise.
 
-    python -m sim.estimator_table [--seeds 3] [--duration 20] [--figure]
+    python -m sim.figures.estimator_table [--seeds 3] [--duration 20] [--figure]
 
 For ``difference``, ``filtered`` and ``kalman`` (their config defaults), under the paper's GPC and
 the LQR baseline, simulates the pendulum from upright with ``sim.sensors: realistic`` (the
@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from gpcd import simulate
 from gpcd.config import parse
+from gpcd.tools import simulate
 
-FIGURES = Path(__file__).resolve().parent / "figures"
+FIGURES = Path(__file__).resolve().parent
 ESTIMATORS = ("difference", "filtered", "kalman")
 CONFIG = """
 controller: {kind: %s}

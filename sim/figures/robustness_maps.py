@@ -1,6 +1,6 @@
 """README robustness maps: the paper's GPC beside the LQR baseline, each point a nonlinear run.
 
-    python -m sim.robustness_maps [--points 20] [--duration 8] [--workers N]
+    python -m sim.figures.robustness_maps [--points 20] [--duration 8] [--workers N]
 
 writes ``sim/figures/map-inertia-tilt.png`` (ΔI of eq 14 × initial tilt) and
 ``sim/figures/map-torque-tilt.png`` (torque limit × initial tilt, with the static bound
@@ -17,9 +17,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from gpcd.sweep import Axis, SweepResult, parse_axis, plot_maps, run_sweep
+from gpcd.tools.sweep import Axis, SweepResult, parse_axis, plot_maps, run_sweep
 
-FIGURES = Path(__file__).resolve().parent / "figures"
+FIGURES = Path(__file__).resolve().parent
 CONTROLLERS = {"GPC (paper, N = 40)": "controller: {kind: gpc}\n",
                "LQR baseline (same weights)": "controller: {kind: lqr}\n"}
 REALISTIC = ("motor: {torque_per_volt: 0.0828, voltage_limit: 10.0}\n"

@@ -1,4 +1,4 @@
-"""The control daemon: the loop of :mod:`gpcd.loop` running the controller step on drivers.
+"""The control daemon: the loop of :mod:`gpcd.runtime.loop` running the controller step on drivers.
 
 Per cycle (:meth:`ControlService.cycle`): poll → step → motor write → telemetry record, nothing
 else. In the slack after it (:meth:`ControlService.slack`), in bounded slices: systemd
@@ -25,18 +25,18 @@ import structlog
 
 from drivers.base import DriverContext, DriverError
 from drivers.registry import Drivers, build_all
-from gpcd import faultlatch, logs, paths, rt, safefile
-from gpcd.clock import HeldClock
 from gpcd.config import Config, DriverSpec
-from gpcd.control import ControlServer
-from gpcd.cycle import Cycle, make_step
-from gpcd.design import gain_for
+from gpcd.gain import gain_for
 from gpcd.gpc import Gain
-from gpcd.loop import SPIN_NS, Loop, LoopStats, percentiles, sleep_then_spin
-from gpcd.pidfile import PidFile
+from gpcd.runtime import faultlatch, logs, paths, rt, safefile
+from gpcd.runtime.clock import HeldClock
+from gpcd.runtime.control_socket import ControlServer
+from gpcd.runtime.cycle import Cycle, make_step
+from gpcd.runtime.loop import SPIN_NS, Loop, LoopStats, percentiles, sleep_then_spin
+from gpcd.runtime.pidfile import PidFile
+from gpcd.runtime.sdnotify import Notifier
+from gpcd.runtime.telemetry import CsvWriter, TelemetryRing
 from gpcd.safety import FAULT, STATE_NAMES, STOPPING, Supervisor
-from gpcd.sdnotify import Notifier
-from gpcd.telemetry import CsvWriter, TelemetryRing
 
 EXIT_OK, EXIT_FAULT = 0, 3
 SLACK_MARGIN_NS = 100_000
@@ -200,8 +200,8 @@ class ControlService:
         if self.server is not None and clock() < budget_end:
             self.server.serve_once(now)
         if now - self.last_gc_ns > GC_INTERVAL_NS and clock() < budget_end:
-            # the collector is disabled (gpcd.rt): sweep the young cycles the slack's JSON and
-            # logging leave behind, a generation-0 pass of a few microseconds
+            # the collector is disabled (gpcd.runtime.rt): sweep the young cycles the slack's
+            # JSON and logging leave behind, a generation-0 pass of a few microseconds
             gc.collect(0)
             self.last_gc_ns = now
         return True

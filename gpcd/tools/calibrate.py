@@ -65,7 +65,7 @@ def drift_per_degree(gain: Gain) -> float:
 def simulated_drift_per_degree(config: Config, duration_s: float = 20.0) -> float:
     """Steady wheel speed [rad/s] per degree of bias of ``config``'s whole loop, estimator
     included, from a noise-free simulation with a 1° bias (the sensors' lags and rates kept)."""
-    from gpcd import simulate
+    from gpcd.tools import simulate
 
     model = config.sim.sensor_model
     incl = replace(model.inclinometer, noise_deg=0.0, resolution_deg=0.0, bias_deg=1.0)

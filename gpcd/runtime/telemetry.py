@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 from typing import TextIO
 
-from gpcd import safefile
+from gpcd.runtime import safefile
 from gpcd.safety import STATE_NAMES
 
 BASE_COLUMNS = ("cycle", "t", "theta1", "theta1_dot", "theta2", "theta2_dot", "u", "voltage",
@@ -101,7 +101,7 @@ class CsvWriter:
         self.path = Path(path)
         self.guarded = guarded
         """The folder may be another account's (the daemon's telemetry): open every file
-        through :mod:`gpcd.safefile`. Unguarded, ``path`` is the user's choice, a link to
+        through :mod:`gpcd.runtime.safefile`. Unguarded, ``path`` is the user's choice, a link to
         ``/dev/stdout`` say, and is opened as given."""
         self.ring = ring
         self.max_bytes = max_bytes

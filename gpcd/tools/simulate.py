@@ -15,13 +15,13 @@ import numpy as np
 
 from drivers.base import DriverContext
 from drivers.registry import build_all
-from gpcd.clock import VirtualClock
 from gpcd.config import ROLES, Config
 from gpcd.configreader import ConfigError
-from gpcd.cycle import Cycle, make_step
-from gpcd.design import gain_for
+from gpcd.gain import gain_for
+from gpcd.runtime.clock import VirtualClock
+from gpcd.runtime.cycle import Cycle, make_step
+from gpcd.runtime.telemetry import CsvWriter, TelemetryRing
 from gpcd.safety import FAULT, Supervisor
-from gpcd.telemetry import CsvWriter, TelemetryRing
 
 SETTLED_DEG = 0.5
 """|θ1| bound [deg] of "settled" and "stable" (paper scenario 1)."""

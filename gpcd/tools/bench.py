@@ -1,10 +1,9 @@
 """``gpcd bench``: the project's cyclictest — can this computer hold the control rate?
 
-A bare loop (the same :class:`gpcd.loop.Loop`, an empty cycle) and the full control loop (the
-daemon's :class:`gpcd.daemon.ControlService` on sim drivers, with its telemetry file and control
-socket) run in alternating blocks, so both see the same machine noise; then the controller step
-alone is timed. Real-time settings are applied as the daemon applies them.
-"""
+A bare loop (the same :class:`gpcd.runtime.loop.Loop`, an empty cycle) and the full control loop
+(the daemon's :class:`gpcd.runtime.daemon.ControlService` on sim drivers, with its telemetry file
+and control socket) run in alternating blocks, so both see the same machine noise; then the
+controller step alone is timed. Real-time settings are applied as the daemon applies them."""
 
 from __future__ import annotations
 
@@ -20,14 +19,14 @@ import numpy as np
 
 from drivers.base import DriverContext, Sample
 from drivers.registry import build_all
-from gpcd import logs, rt
 from gpcd.config import Config
-from gpcd.cycle import make_step
-from gpcd.daemon import ControlService, build_service
-from gpcd.design import gain_for
-from gpcd.loop import Loop, LoopStats, percentiles, sleep_then_spin
+from gpcd.gain import gain_for
+from gpcd.runtime import logs, rt
+from gpcd.runtime.cycle import make_step
+from gpcd.runtime.daemon import ControlService, build_service
+from gpcd.runtime.loop import Loop, LoopStats, percentiles, sleep_then_spin
+from gpcd.runtime.sdnotify import Notifier
 from gpcd.safety import RUNNING, Supervisor
-from gpcd.sdnotify import Notifier
 
 BLOCK_S = 0.25
 """Length of one bare or full block [s]."""

@@ -21,7 +21,7 @@ from typing import Any, TextIO
 
 import structlog
 
-from gpcd import safefile
+from gpcd.runtime import safefile
 
 PRIORITIES: Mapping[str, int] = {
     "critical": 2, "fatal": 2, "exception": 3, "error": 3, "err": 3, "warning": 4, "warn": 4,

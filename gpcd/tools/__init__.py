@@ -1,0 +1,2 @@
+"""Offline work on the same controller step: simulate, bench, sweep, calibrate, plot, jog and
+probe."""
