@@ -4,6 +4,8 @@
 from __future__ import annotations
 
 import importlib
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from importlib.metadata import entry_points
 from typing import TYPE_CHECKING, cast
@@ -72,6 +74,22 @@ class Drivers:
 
     def all(self) -> tuple[Driver, Driver, Driver]:
         return (self.inclinometer, self.encoder, self.motor)
+
+    @contextmanager
+    def opened(self) -> Iterator[Drivers]:
+        """Open the three in order, write zero to the motor, and on the way out (normal or not)
+        zero the motor again, then close them in reverse order, each step attempted even when an
+        earlier one failed. A driver whose ``open`` raised is not closed; the drivers opened
+        before it are. The motor's zero on the way out is its last command: a caller that must
+        know whether it went out reads ``motor.zero_failed`` afterwards."""
+        with ExitStack() as stack:
+            for d in self.all():
+                d.open()
+                stack.callback(d.close)
+                if d is self.motor:
+                    stack.callback(d.zero)
+                    d.zero()
+            yield self
 
 
 def build(spec: DriverSpec, role: str, ctx: DriverContext) -> Driver:
