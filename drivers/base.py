@@ -9,14 +9,14 @@ options and does no I/O, :meth:`Driver.open` acquires the device, :meth:`Driver.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeVar
 
 if TYPE_CHECKING:
-    from gpcd.config import Config
     from gpcd.configreader import Section
+    from gpcd.model import PlantParams
 
 D = TypeVar("D", bound="Driver")
 
@@ -41,14 +41,90 @@ class Sample:
         self.stamp_ns = 0
 
 
+ROLES = ("inclinometer", "encoder", "motor")
+"""The three roles, in the order they are built and opened."""
+
+
+class MotorSettings(Protocol):
+    """The command chain of the config's ``motor:`` section (``gpcd.config.MotorConfig``)."""
+
+    @property
+    def torque_per_volt(self) -> float:
+        """[N m / V] at the drive's command input."""
+
+    @property
+    def voltage_limit(self) -> float:
+        """[V] the largest command."""
+
+    @property
+    def sign(self) -> int:
+        """+1 or −1: the direction of positive torque at the wheel."""
+
+    @property
+    def torque_limit_nm(self) -> float:
+        """[N m] torque_per_volt × voltage_limit."""
+
+
+class DriverSpec(Protocol):
+    """One role's ``drivers.<role>`` section as read by the config (``gpcd.config.DriverSpec``)."""
+
+    @property
+    def kind(self) -> str: ...
+
+    @property
+    def options(self) -> Mapping[str, Any]:
+        """The section's keys but ``kind``, checked by the driver."""
+
+    @property
+    def key(self) -> str:
+        """The dotted key of the section (``drivers.encoder``), for error messages."""
+
+
+class ConfigLike(Protocol):
+    """The parts of ``gpcd.config.Config`` that :meth:`DriverContext.from_config` reads."""
+
+    @property
+    def source(self) -> str: ...
+
+    @property
+    def plant(self) -> PlantParams: ...
+
+    @property
+    def motor(self) -> MotorSettings: ...
+
+    @property
+    def sim(self) -> Any: ...
+
+    @property
+    def drivers(self) -> Any:
+        """Has ``spec(role) -> DriverSpec``."""
+
+
 @dataclass
 class DriverContext:
-    """What a driver may use when built: the whole config, the clock, and state shared by a
-    family of drivers (the sim drivers share one plant through it)."""
+    """What a driver may use when built, and nothing of the config beyond it.
 
-    config: Config
+    ``specs`` are the three roles' sections (a CAN motor built alone looks up whether the
+    encoder produces SYNC); ``sim`` and ``plant`` the config's ``sim:`` and ``plant:`` sections,
+    read by the sim drivers only; ``shared`` holds state of a family of drivers (the sim
+    drivers' one plant, the CAN drivers' links)."""
+
     clock: Clock
+    motor: MotorSettings
+    source: str
+    specs: Mapping[str, DriverSpec]
+    plant: PlantParams
+    sim: Any
     shared: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_config(cls, config: ConfigLike, clock: Clock,
+                    shared: dict[str, Any] | None = None) -> DriverContext:
+        """The context of ``config``'s drivers on ``clock`` (``shared`` to share it further)."""
+        return cls(clock=clock, motor=config.motor, source=config.source,
+                   specs={role: config.drivers.spec(role) for role in ROLES},
+                   plant=config.plant, sim=config.sim,
+                   shared={} if shared is None else shared)
 
 
 class Driver(ABC):
@@ -90,24 +166,55 @@ class Driver(ABC):
         self.close()
 
 
-class Inclinometer(Driver):
+NOTHING = -1
+"""What :meth:`Sensor._read` returns when nothing new arrived (no clock reads below 0)."""
+
+
+class Sensor(Driver):
+    """A role that reads an angle: the loop's :meth:`poll`, a driver's :meth:`_read`.
+
+    As python-can's ``BusABC.recv`` → ``_recv_internal``: :meth:`poll` guards against a fault
+    (a faulted driver returns None without touching its device), stamps the sample and counts
+    it; a driver writes only :meth:`_read`, what it reads from its device.
+    """
+
+    def __init__(self) -> None:
+        self.sample = Sample()
+        self.samples = 0
+
+    def poll(self) -> Sample | None:
+        """The newest valid reading since the last poll, or None when nothing new arrived (or
+        the driver is faulted). The same :class:`Sample` every time, updated in place."""
+        if self.fault_reason is not None:
+            return None
+        s = self.sample
+        stamp_ns = self._read(s)
+        if stamp_ns == NOTHING:
+            return None
+        s.stamp_ns = stamp_ns
+        self.samples += 1
+        return s
+
+    @abstractmethod
+    def _read(self, sample: Sample) -> int:
+        """Read the device without waiting and write the newest valid reading to
+        ``sample.value`` [rad], in place; return when it was taken [ns, on the loop's clock],
+        or :data:`NOTHING` when nothing new arrived. Sets :attr:`fault_reason`, never raises."""
+
+    def counters(self) -> dict[str, int]:
+        return {"samples": self.samples}
+
+
+class Inclinometer(Sensor):
     """The body angle θ1 [rad] from the vertical."""
 
     role = "inclinometer"
 
-    @abstractmethod
-    def poll(self) -> Sample | None:
-        """The newest valid angle since the last poll, or None when nothing new arrived."""
 
-
-class WheelEncoder(Driver):
+class WheelEncoder(Sensor):
     """The wheel angle θ2 [rad] relative to the body, unwrapped."""
 
     role = "encoder"
-
-    @abstractmethod
-    def poll(self) -> Sample | None:
-        """The newest unwrapped wheel angle since the last poll, or None when nothing new."""
 
 
 class MotorOutput(Driver):

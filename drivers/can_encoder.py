@@ -25,7 +25,7 @@ import math
 
 import can
 
-from drivers.base import DriverContext, Sample, WheelEncoder
+from drivers.base import NOTHING, DriverContext, Sample, WheelEncoder
 from drivers.canbus import CanLink, HeartbeatWatch, link_options
 from drivers.canopen import HEARTBEAT, NMT, NMT_START, TPDO1, decode_int, encode_nmt
 from drivers.unwrap import Unwrapper
@@ -39,6 +39,7 @@ class CanEncoder(WheelEncoder):
                  cob_id: int | None = None, offset: int = 0, type_: str = "int32",
                  range_counts: int = 1 << 32, sync: bool = False,
                  heartbeat_timeout_s: float = 0.5, nmt_start: bool = False) -> None:
+        super().__init__()
         self.link = link
         self.node_id = node_id
         self.cob_id = TPDO1 + node_id if cob_id is None else cob_id
@@ -52,9 +53,9 @@ class CanEncoder(WheelEncoder):
             link.produces_sync = True
         self.nmt_start = nmt_start
         self.heartbeat = HeartbeatWatch(node_id, round(heartbeat_timeout_s * 1e9), link.clock)
-        self.sample = Sample()
-        self.fresh = False
-        self.samples = 0
+        self.value = 0.0
+        self.stamp_ns = NOTHING
+        """The newest position [rad] and its stamp [ns], NOTHING once polled."""
         link.subscribe(self.cob_id, self._on_pdo)
         link.subscribe(HEARTBEAT + node_id, self.heartbeat.on_message)
 
@@ -96,29 +97,31 @@ class CanEncoder(WheelEncoder):
         if self.type == "uint32" and raw >= self.range_counts:
             self.bad_bytes += 1  # beyond the measuring range: not a position
             return
-        s = self.sample
-        s.value = self.unwrapper.update(raw) * self.rad_per_count
+        self.value = self.unwrapper.update(raw) * self.rad_per_count
         # Synchronous: sampled at the SYNC it answers, whenever the drain picked it up.
         sync_ns = self.link.sync_ns
-        s.stamp_ns = sync_ns if self.sync and sync_ns else now_ns
-        self.fresh = True
+        self.stamp_ns = sync_ns if self.sync and sync_ns else now_ns
 
     def poll(self) -> Sample | None:
+        """Drain the bus and send SYNC, faulted or not (a drive applying its RPDO at SYNC must
+        receive the zero), then the template's guarded read."""
         link = self.link
         link.pump()
         if self.sync:
             link.send_sync()
-        if self.fault_reason is not None:
-            return None
+        return super().poll()
+
+    def _read(self, sample: Sample) -> int:
+        link = self.link
         reason = link.fault_reason or self.heartbeat.check(link.clock())
         if reason is not None:
             self.fault_reason = reason
-            return None
-        if not self.fresh:
-            return None
-        self.fresh = False
-        self.samples += 1
-        return self.sample
+            return NOTHING
+        stamp_ns = self.stamp_ns
+        if stamp_ns != NOTHING:
+            sample.value = self.value
+            self.stamp_ns = NOTHING
+        return stamp_ns
 
     @property
     def warning(self) -> str | None:

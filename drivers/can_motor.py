@@ -65,7 +65,7 @@ class CanMotor(MotorOutput):
                                     "(the drive's rated torque 0x6076, N m)")
             units = 1000.0 / options.number("rated_torque_nm", 1.0, above=0.0)
         return cls(link, options.integer("node_id", 1, minval=1, maxval=127), units,
-                   sign=ctx.config.motor.sign,
+                   sign=ctx.motor.sign,
                    cob_id=options.optional_integer("cob_id", minval=1, maxval=0x7FF),
                    offset=options.integer("offset", 0, minval=0, maxval=4),
                    type_=options.choice("type", "int16", ("int16", "int32")),
@@ -104,6 +104,11 @@ class CanMotor(MotorOutput):
         self.write(0.0)
         if self.link.produces_sync and not self.link.send_sync():
             self.unsent_zero = True
+
+    @property
+    def warning(self) -> str | None:
+        """The bus's error-passive or error-warning state, while it lasts."""
+        return self.link.warning
 
     @property
     def zero_failed(self) -> bool:

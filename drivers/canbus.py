@@ -231,7 +231,7 @@ def link_options(options: Section, ctx: DriverContext) -> CanLink:
 def encoder_produces_sync(ctx: DriverContext, link: CanLink) -> bool:
     """Whether the config's encoder is a CAN encoder on ``link`` with ``sync: true``: a motor
     built alone (``gpcd zero``) then knows its drive applies setpoints at SYNC."""
-    spec = ctx.config.drivers.encoder
+    spec = ctx.specs["encoder"]
     if spec.kind != "can" or spec.options.get("sync") is not True:
         return False
     opts = spec.options

@@ -14,7 +14,7 @@ import math
 import os
 from pathlib import Path
 
-from drivers.base import Clock, DriverContext, DriverError, Sample, WheelEncoder
+from drivers.base import NOTHING, Clock, DriverContext, DriverError, Sample, WheelEncoder
 from drivers.unwrap import Unwrapper
 from gpcd.configreader import Section
 
@@ -36,6 +36,7 @@ class CounterEncoder(WheelEncoder):
     def __init__(self, path: str, counts_per_rev: float, clock: Clock, *, sign: int = 1,
                  ceiling: int | None = None, floor: int | None = None,
                  count_mode: str | None = None) -> None:
+        super().__init__()
         self.path = path
         self.rad_per_count = sign * 2.0 * math.pi / counts_per_rev
         self.clock = clock
@@ -45,8 +46,6 @@ class CounterEncoder(WheelEncoder):
         self.unwrapper: Unwrapper | None = None
         self.limited = False
         self.fd = -1
-        self.sample = Sample()
-        self.samples = 0
 
     @classmethod
     def from_options(cls, options: Section, ctx: DriverContext) -> CounterEncoder:
@@ -109,34 +108,31 @@ class CounterEncoder(WheelEncoder):
             os.close(self.fd)
             self.fd = -1
 
-    def poll(self) -> Sample | None:
-        if self.fd < 0 or self.fault_reason is not None:
-            return None
+    def _read(self, sample: Sample) -> int:
+        if self.fd < 0:
+            return NOTHING
         try:
             text = os.pread(self.fd, 32, 0)
         except OSError as exc:
             self.fault_reason = f"encoder {self.path} lost: {exc.strerror}"
-            return None
+            return NOTHING
         now = self.clock()
         try:
             raw = int(text)
         except ValueError:
             self.bad_bytes += len(text) or 1
-            return None
+            return NOTHING
         if self.limited and (raw >= self.ceiling or raw <= self.floor):  # type: ignore[operator]
             self.fault_reason = (f"encoder count {raw} pinned at a limit of a {self.count_mode!r} "
                                  f"counter [{self.floor}, {self.ceiling}]: preset the count "
                                  "between the limits or use count_mode normal")
-            return None
+            return NOTHING
         unwrapper = self.unwrapper
         assert unwrapper is not None
         # A range-limited count cannot wrap: its difference is the motion itself.
         total = raw if self.limited else unwrapper.update(raw)
-        s = self.sample
-        s.value = total * self.rad_per_count
-        s.stamp_ns = now
-        self.samples += 1
-        return s
+        sample.value = total * self.rad_per_count
+        return now
 
     def counters(self) -> dict[str, int]:
         return {"samples": self.samples, "bad_bytes": self.bad_bytes}

@@ -74,7 +74,7 @@ class IioDac(MotorOutput):
                                 "set zero_raw to the code giving 0 V at the drive (the middle "
                                 "of the range behind a level-shifting amplifier) and "
                                 "amplifier_gain to the drive volts per DAC volt")
-        motor = ctx.config.motor
+        motor = ctx.motor
         return cls(path, torque_per_volt=motor.torque_per_volt, sign=motor.sign,
                    raw_range=(int(lo), int(hi)),
                    scale=options.optional_number("scale", above=0.0),

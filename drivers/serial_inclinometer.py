@@ -15,7 +15,7 @@ from typing import Any
 
 import serial
 
-from drivers.base import DriverContext, DriverError, Inclinometer, Sample
+from drivers.base import NOTHING, Clock, DriverContext, DriverError, Inclinometer, Sample
 from drivers.frames import (
     CHECKSUM_LENGTHS,
     FIELD_TYPES,
@@ -39,6 +39,9 @@ TTY_VISIBLE = 4095
 
 MAX_DRAIN_READS = 32
 """Reads per poll at most while dropping a backlog, so a flooding line cannot hold the loop."""
+
+BACKLOG_WARNING_NS = 1_000_000_000
+"""[ns] How long the warning of a dropped backlog lasts after the last drop."""
 
 
 def binary_format(options: Section) -> BinaryFormat:
@@ -83,8 +86,9 @@ class SerialInclinometer(Inclinometer):
     :class:`LineScanner`."""
 
     def __init__(self, port: str, baudrate: int, scanner: BinaryScanner | LineScanner,
-                 clock: Any, *, request: bytes = b"", offset_deg: float = 0.0, sign: int = 1,
+                 clock: Clock, *, request: bytes = b"", offset_deg: float = 0.0, sign: int = 1,
                  exclusive: bool = True, low_latency: bool = True) -> None:
+        super().__init__()
         self.port = port
         self.baudrate = baudrate
         self.scanner = scanner
@@ -95,11 +99,14 @@ class SerialInclinometer(Inclinometer):
         self.exclusive = exclusive
         self.low_latency = low_latency
         self.low_latency_active = False
-        self.sample = Sample()
-        self.samples = 0
         self.write_timeouts = 0
         self.short_writes = 0
         self.stale_bytes = 0
+        self.dropped_ns: int | None = None
+        """When a backlog was last dropped [ns, on the loop's clock]."""
+        self.backlog_warning = (f"inclinometer {port} is behind: a backlog of old frames was "
+                                "dropped (a stalled loop, a burst, or a baud rate too slow for "
+                                "the sensor's output rate)")
         self.serial: serial.SerialBase | None = None
         self.fd = -1
         """The descriptor of a posix port, written directly: pyserial 3.5's posix ``write``
@@ -153,10 +160,10 @@ class SerialInclinometer(Inclinometer):
             self.serial = None
             self.fd = -1
 
-    def poll(self) -> Sample | None:
+    def _read(self, sample: Sample) -> int:
         ser = self.serial
-        if ser is None or self.fault_reason is not None:
-            return None
+        if ser is None:
+            return NOTHING
         try:
             request = self.request
             if request:
@@ -176,26 +183,23 @@ class SerialInclinometer(Inclinometer):
                         self.write_timeouts += 1
             waiting = ser.in_waiting
             if not waiting:
-                return None
+                return NOTHING
             data = ser.read(waiting)
             behind = False
             if waiting > MAX_READ:
                 data, behind = self._newest_tail(ser, data, waiting)
         except (serial.SerialException, OSError) as exc:
             self.fault_reason = f"inclinometer {self.port} lost: {exc}"
-            return None
+            return NOTHING
         now = self.clock()
         scanner = self.scanner
         degrees = scanner.feed(data)
         self.bad_bytes = scanner.bad_bytes
         if degrees is None or behind:
             # With more of the backlog still behind, even its newest frame is old.
-            return None
-        s = self.sample
-        s.value = (degrees - self.offset_deg) * self.rad_per_deg
-        s.stamp_ns = now
-        self.samples += 1
-        return s
+            return NOTHING
+        sample.value = (degrees - self.offset_deg) * self.rad_per_deg
+        return now
 
     def _newest_tail(self, ser: serial.SerialBase, data: bytes, waiting: int
                      ) -> tuple[bytes, bool]:
@@ -215,7 +219,16 @@ class SerialInclinometer(Inclinometer):
         held = len(scanner.buffer)
         begin = scanner.restart(data, max(0, len(data) - MAX_READ))
         self.stale_bytes += held + total - (len(data) - begin)
+        self.dropped_ns = self.clock()
         return data[begin:], waiting >= TTY_VISIBLE
+
+    @property
+    def warning(self) -> str | None:
+        """A backlog was dropped within the last :data:`BACKLOG_WARNING_NS`."""
+        dropped = self.dropped_ns
+        if dropped is not None and self.clock() - dropped < BACKLOG_WARNING_NS:
+            return self.backlog_warning
+        return None
 
     def counters(self) -> dict[str, int]:
         return {"samples": self.samples, "frames": self.scanner.frames,

@@ -7,7 +7,7 @@ or None when none arrived since the last poll.
 
 from __future__ import annotations
 
-from drivers.base import DriverContext, Inclinometer, MotorOutput, Sample, WheelEncoder
+from drivers.base import NOTHING, DriverContext, Inclinometer, MotorOutput, Sample, WheelEncoder
 from gpcd.configreader import Section
 from sim.plant import Plant
 from sim.rig import SimRig
@@ -15,17 +15,13 @@ from sim.rig import SimRig
 
 class _SimSensor:
     def __init__(self, rig: SimRig) -> None:
+        super().__init__()
         self.rig = rig
-        self.sample = Sample()
-        self.samples = 0
 
     @property
     def truth(self) -> Plant:
         """The plant itself, for the true-state columns of the telemetry."""
         return self.rig.plant
-
-    def counters(self) -> dict[str, int]:
-        return {"samples": self.samples}
 
 
 class SimInclinometer(_SimSensor, Inclinometer):
@@ -35,18 +31,14 @@ class SimInclinometer(_SimSensor, Inclinometer):
     def from_options(cls, options: Section, ctx: DriverContext) -> SimInclinometer:
         return cls(SimRig.shared(ctx))
 
-    def poll(self) -> Sample | None:
-        s = self.sample
+    def _read(self, sample: Sample) -> int:
         rig = self.rig
         now = rig.sync()
         model = rig.inclinometer
         if model is None:
-            s.stamp_ns = now
-            s.value = rig.plant.theta1
-        elif not model.poll(now, s):
-            return None
-        self.samples += 1
-        return s
+            sample.value = rig.plant.theta1
+            return now
+        return sample.stamp_ns if model.poll(now, sample) else NOTHING
 
 
 class SimEncoder(_SimSensor, WheelEncoder):
@@ -56,18 +48,14 @@ class SimEncoder(_SimSensor, WheelEncoder):
     def from_options(cls, options: Section, ctx: DriverContext) -> SimEncoder:
         return cls(SimRig.shared(ctx))
 
-    def poll(self) -> Sample | None:
-        s = self.sample
+    def _read(self, sample: Sample) -> int:
         rig = self.rig
         now = rig.sync()
         model = rig.encoder
         if model is None:
-            s.stamp_ns = now
-            s.value = rig.plant.theta2
-        elif not model.poll(s):
-            return None
-        self.samples += 1
-        return s
+            sample.value = rig.plant.theta2
+            return now
+        return sample.stamp_ns if model.poll(sample) else NOTHING
 
 
 class SimMotor(MotorOutput):

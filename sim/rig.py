@@ -15,7 +15,8 @@ from __future__ import annotations
 import math
 
 from drivers.base import Clock, DriverContext
-from gpcd.config import Config
+from gpcd.config import SimConfig
+from gpcd.model import PlantParams
 from sim.disturbances import schedule
 from sim.plant import Plant
 from sim.sensors import NEVER_NS, DriveSim, EncoderSim, InclinometerSim
@@ -27,17 +28,17 @@ class SimRig:
     """The plant of :mod:`sim.plant`, started at ``sim.initial_tilt_deg``, its clock, its
     disturbances and — with ``sim.sensors: realistic`` — its sensor and drive models."""
 
-    def __init__(self, config: Config, clock: Clock) -> None:
+    def __init__(self, plant: PlantParams, sim: SimConfig, torque_limit_nm: float,
+                 clock: Clock) -> None:
         self.clock = clock
-        sim = config.sim
         realistic = sim.sensors == "realistic"
         model = sim.sensor_model
-        torque_limit = config.motor.torque_limit_nm
+        torque_limit = torque_limit_nm
         if realistic:
             torque_limit = min(torque_limit, model.drive.torque_limit_nm)
         self.c1_nm = 0.0
         self.plant = Plant(
-            config.plant,
+            plant,
             inertia_error=sim.inertia_error,
             torque_limit_nm=torque_limit,
             max_step_s=sim.max_step_s,
@@ -69,7 +70,8 @@ class SimRig:
         """The rig of this driver family, created by the first sim driver built."""
         rig = ctx.shared.get(_SHARED_KEY)
         if rig is None:
-            rig = ctx.shared[_SHARED_KEY] = cls(ctx.config, ctx.clock)
+            rig = ctx.shared[_SHARED_KEY] = cls(ctx.plant, ctx.sim, ctx.motor.torque_limit_nm,
+                                                ctx.clock)
         return rig  # type: ignore[no-any-return]
 
     def _external_torque(self, t_s: float) -> float:

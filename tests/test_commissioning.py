@@ -169,7 +169,7 @@ def test_jog_refuses_without_confirmation_or_with_a_large_torque(
 def test_rig_config_loads_and_builds_without_io() -> None:
     config = load(ROOT / "config" / "rig.yaml")
     assert config.safety.arming == "manual"
-    drivers = build_all(DriverContext(config, time.monotonic_ns))
+    drivers = build_all(DriverContext.from_config(config, time.monotonic_ns))
     assert [type(d).__name__ for d in drivers.all()] == ["SerialInclinometer", "CounterEncoder",
                                                          "IioDac"]
     assert math.isclose(config.motor.torque_limit_nm, 2.5)

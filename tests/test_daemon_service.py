@@ -37,7 +37,7 @@ class Harness:
                  latched: str | None = None) -> None:
         self.config = config or make_config()
         self.clock = VirtualClock(1_000_000_000)
-        self.drivers = build_all(DriverContext(self.config, self.clock))
+        self.drivers = build_all(DriverContext.from_config(self.config, self.clock))
         self.ring = TelemetryRing(4096, with_truth=True)
         self.writer = CsvWriter(tmp / "telemetry.csv", self.ring)
         self.stats = LoopStats(PERIOD_NS)
@@ -283,7 +283,7 @@ def test_the_cycle_allocates_nothing_over_100k_cycles(tmp_path: Path) -> None:
     """sys.getallocatedblocks stays flat while the loop runs 10⁵ cycles (slack included)."""
     cfg = make_config(sim={"initial_tilt_deg": 1.0})
     clock = VirtualClock(0)
-    drivers = build_all(DriverContext(cfg, clock))
+    drivers = build_all(DriverContext.from_config(cfg, clock))
     ring = TelemetryRing(256, with_truth=True)
     service = ControlService(cfg, drivers, Supervisor(armed=True), clock, writer=None, ring=ring,
                              server=None, notifier=Notifier.from_environ({}), state_dir=None,
@@ -319,7 +319,8 @@ def test_the_cycle_creates_no_lasting_containers(tmp_path: Path, estimator: str,
     cfg = make_config(sim={"initial_tilt_deg": 1.0, "sensors": sensors},
                       estimator={"kind": estimator})
     clock = VirtualClock(0)
-    service = ControlService(cfg, build_all(DriverContext(cfg, clock)), Supervisor(armed=True),
+    drivers = build_all(DriverContext.from_config(cfg, clock))
+    service = ControlService(cfg, drivers, Supervisor(armed=True),
                              clock, writer=None, ring=TelemetryRing(256, with_truth=True),
                              server=None, notifier=Notifier.from_environ({}), state_dir=None,
                              stats=LoopStats(PERIOD_NS))

@@ -28,7 +28,7 @@ def test_schedule_merges_and_accumulates_events() -> None:
 
 def _rig(yaml: str) -> tuple[VirtualClock, object]:
     clock = VirtualClock()
-    drivers = build_all(DriverContext(parse(yaml, "t"), clock))
+    drivers = build_all(DriverContext.from_config(parse(yaml, "t"), clock))
     return clock, drivers
 
 

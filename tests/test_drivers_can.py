@@ -18,6 +18,7 @@ import pytest
 from drivertools import make
 
 from drivers import canopen
+from drivers.base import NOTHING
 from drivers.can_encoder import CanEncoder
 from drivers.can_motor import CanMotor
 from gpcd.config import Config, DriversConfig, DriverSpec, MotorConfig
@@ -277,10 +278,11 @@ def test_sync_tpdo_is_stamped_with_its_sync_whichever_drain_reads_it(
             early = rng.random() < 0.5
             if early:
                 position(node, counts)
-            fresh_before = enc.fresh
+            fresh_before = enc.stamp_ns != NOTHING
             mot.write(0.0)  # sends the RPDO, then drains
             if early:
-                drains["motor" if enc.fresh and not fresh_before else "poll"] += 1
+                fresh = enc.stamp_ns != NOTHING
+                drains["motor" if fresh and not fresh_before else "poll"] += 1
             else:
                 position(node, counts)
                 drains["poll"] += 1

@@ -192,6 +192,6 @@ def test_a_derived_zero_code_at_an_end_of_the_range_is_refused(tmp_path: Path) -
             f"  motor: {{kind: iio-dac, path: '{folder / 'out_voltage0_raw'}', "
             "raw_range: [0, 4095]}\n  allow_mixed: true\n")
     config = parse(text, "t.yaml")
-    motor = build(config.drivers.motor, "motor", DriverContext(config, lambda: 0))
+    motor = build(config.drivers.motor, "motor", DriverContext.from_config(config, lambda: 0))
     with pytest.raises(DriverError, match="one way only; set drivers.motor.zero_raw"):
         motor.open()

@@ -225,18 +225,17 @@ class TruthInclinometer(Inclinometer):
     """The emulated body angle, exact: the CAN tests need no serial line."""
 
     def __init__(self, emulator: Emulator, clock: VirtualClock) -> None:
+        super().__init__()
         self.emulator = emulator
         self.clock = clock
-        self.sample = Sample()
 
     @classmethod
     def from_options(cls, options: object, ctx: DriverContext) -> TruthInclinometer:
         raise NotImplementedError
 
-    def poll(self) -> Sample:
-        self.sample.value = self.emulator.body.plant.theta1
-        self.sample.stamp_ns = self.clock()
-        return self.sample
+    def _read(self, sample: Sample) -> int:
+        sample.value = self.emulator.body.plant.theta1
+        return self.clock()
 
 
 @pytest.fixture
@@ -258,7 +257,7 @@ drivers:
     options = EmulatorOptions(initial_tilt_deg=3.0, pushes=(Push(1.0, 0.4, 0.1),))
     drive = CanDrive(drive_bus, 2, options, torque_constant_nm_per_a=0.05)
     emulator = Emulator(config, tmp_path, options, clock=clock, can_drive=drive)
-    ctx = DriverContext(config, clock)
+    ctx = DriverContext.from_config(config, clock)
     drivers = Drivers(TruthInclinometer(emulator, clock),
                       build(config.drivers.encoder, "encoder", ctx),  # type: ignore[arg-type]
                       build(config.drivers.motor, "motor", ctx))  # type: ignore[arg-type]

@@ -107,7 +107,7 @@ sim:
 def _polled(every_ns: int, duration_ns: int) -> tuple[list[tuple[int, float]], int]:
     config = parse(REALISTIC, "t")
     clock = VirtualClock()
-    drivers = build_all(DriverContext(config, clock))
+    drivers = build_all(DriverContext.from_config(config, clock))
     got = []
     encoder_samples = 0
     while clock() < duration_ns:
@@ -137,7 +137,7 @@ def test_the_same_seed_gives_the_same_samples_and_another_seed_does_not() -> Non
     assert a == b
     other = parse(REALISTIC.replace("seed: 5", "seed: 6"), "t")
     clock = VirtualClock()
-    drivers = build_all(DriverContext(other, clock))
+    drivers = build_all(DriverContext.from_config(other, clock))
     clock.advance(3_000_000)
     s = drivers.inclinometer.poll()
     assert s is not None and s.value != a[0][1]
@@ -146,7 +146,7 @@ def test_the_same_seed_gives_the_same_samples_and_another_seed_does_not() -> Non
 def test_ideal_sensors_are_exact_and_stamped_now() -> None:
     config = parse("sim: {initial_tilt_deg: 3}", "t")
     clock = VirtualClock()
-    drivers = build_all(DriverContext(config, clock))
+    drivers = build_all(DriverContext.from_config(config, clock))
     clock.advance(1_234_567)
     s = drivers.inclinometer.poll()
     truth = drivers.inclinometer.truth  # type: ignore[attr-defined]
@@ -184,7 +184,7 @@ sim:
     - {kind: mass, start_s: 20, mass_kg: 0.1, distance_m: 0.1, angle_deg: 20}
 """, "t")
     clock = VirtualClock()
-    drivers = build_all(DriverContext(config, clock))
+    drivers = build_all(DriverContext.from_config(config, clock))
     step = make_step(config, gain_for(config), Supervisor(armed=True))
     cycle = Cycle(drivers, step, config.motor.torque_per_volt, TelemetryRing(16, True))
     step.reset(0)

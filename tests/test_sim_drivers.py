@@ -22,7 +22,7 @@ def ideal(extra: str = "") -> Config:
 
 def test_roles_share_one_plant_started_at_the_initial_tilt() -> None:
     clock = VirtualClock(5 * MS)
-    d = build_all(DriverContext(ideal("  initial_tilt_deg: -7.5\n"), clock))
+    d = build_all(DriverContext.from_config(ideal("  initial_tilt_deg: -7.5\n"), clock))
     assert isinstance(d.inclinometer, Inclinometer)
     assert isinstance(d.encoder, WheelEncoder)
     assert isinstance(d.motor, MotorOutput)
@@ -39,7 +39,7 @@ def test_held_torque_between_polls_matches_a_plant_by_hand() -> None:
     torque held over 10 ms (ZOH), then the next command over the next 10 ms."""
     config = ideal()
     clock = VirtualClock()
-    d = build_all(DriverContext(config, clock))
+    d = build_all(DriverContext.from_config(config, clock))
     ref = Plant(config.plant, torque_limit_nm=2.5)
     ref.set_state(theta1=math.radians(18.0))
     for u in (0.8, -1.3, 0.2):
@@ -60,8 +60,8 @@ def test_held_torque_between_polls_matches_a_plant_by_hand() -> None:
 
 def test_motor_torque_is_limited_by_the_motor_config() -> None:
     """torque limit = torque_per_volt × voltage_limit (0.5 × 2 = 1 N m)."""
-    d = build_all(DriverContext(ideal("motor: {torque_per_volt: 0.5, voltage_limit: 2.0}\n"),
-                                VirtualClock()))
+    config = ideal("motor: {torque_per_volt: 0.5, voltage_limit: 2.0}\n")
+    d = build_all(DriverContext.from_config(config, VirtualClock()))
     d.motor.write(5.0)
     assert d.motor.rig.plant.torque_nm == 1.0  # type: ignore[attr-defined]
     d.motor.zero()
@@ -70,7 +70,7 @@ def test_motor_torque_is_limited_by_the_motor_config() -> None:
 
 def test_inertia_error_reaches_the_plant_only() -> None:
     config = ideal("  inertia_error: 0.45\n")
-    d = build_all(DriverContext(config, VirtualClock()))
+    d = build_all(DriverContext.from_config(config, VirtualClock()))
     assert d.inclinometer.truth.inertia == pytest.approx(  # type: ignore[attr-defined]
         1.45 * config.plant.inertia, rel=1e-15)
     assert config.plant.inertia == Config().plant.inertia
@@ -78,7 +78,7 @@ def test_inertia_error_reaches_the_plant_only() -> None:
 
 def test_counters_and_a_fresh_stamp_per_poll() -> None:
     clock = VirtualClock()
-    d = build_all(DriverContext(ideal(), clock))
+    d = build_all(DriverContext.from_config(ideal(), clock))
     for _ in range(3):
         d.inclinometer.poll()
         d.motor.write(0.0)

@@ -306,7 +306,7 @@ def main(args: argparse.Namespace) -> int:
 
 def jog(config: Config, torque_nm: float, pulse_s: float) -> Verdict:
     """Open the three drivers, run the pulse on the monotonic clock, assess it."""
-    ctx = DriverContext(config, time.monotonic_ns)
+    ctx = DriverContext.from_config(config, time.monotonic_ns)
     drivers: list[Any] = [build(config.drivers.spec(role), role, ctx)
                           for role in ("inclinometer", "encoder", "motor")]
     opened: list[Any] = []

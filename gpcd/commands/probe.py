@@ -70,7 +70,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def probe(config: Any, duration_s: float, live: bool) -> dict[str, SensorStats]:
     """Poll both sensors at the control period for ``duration_s`` [s]."""
     clock = time.monotonic_ns
-    ctx = DriverContext(config, clock)
+    ctx = DriverContext.from_config(config, clock)
     sensors: dict[str, Driver] = {role: build(config.drivers.spec(role), role, ctx)
                                   for role in ("inclinometer", "encoder")}
     stats = {role: SensorStats() for role in sensors}

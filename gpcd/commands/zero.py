@@ -38,15 +38,15 @@ def main(args: argparse.Namespace) -> int:
                              "run gpcd stop first, or gpcd zero --force")
     # the drivers (and python-can, for a CAN motor) only once the zero is going to be written
     from drivers.base import DriverContext, MotorOutput
-    from drivers.registry import build
+    from drivers.registry import build, opened
 
     motor = cast(MotorOutput, build(config.drivers.motor, "motor",
-                                    DriverContext(config, time.monotonic_ns)))
-    with motor:
-        motor.zero()
-        # drivers never raise from write(): a failed write shows as the driver's fault
-        if motor.fault_reason is not None:
-            raise RuntimeFailure(f"motor not zeroed: {motor.fault_reason}")
+                                    DriverContext.from_config(config, time.monotonic_ns)))
+    with opened(motor=motor):
+        pass  # opened() writes the zero on the way in and again on the way out
+    # drivers never raise from write(): a failed write shows as the driver's fault
+    if motor.fault_reason is not None:
+        raise RuntimeFailure(f"motor not zeroed: {motor.fault_reason}")
     kind = config.drivers.motor.kind
     if args.json:
         print_json({"motor": kind, "zeroed": True, "forced": bool(args.force)})

@@ -334,7 +334,7 @@ def _attempt(log: Any, what: str, action: Callable[[], object]) -> bool:
 def validate(config: Config) -> None:
     """Everything :func:`run` refuses as bad input (ConfigError), without touching a device."""
     gain_for(config)
-    build_all(DriverContext(config, time.monotonic_ns))
+    build_all(DriverContext.from_config(config, time.monotonic_ns))
 
 
 def run(config: Config, options: Options) -> int:
@@ -375,7 +375,7 @@ def _run(config: Config, options: Options, stop: StopRequest,
     runtime = paths.runtime_dir(config.runtime)
     state = paths.state_dir(config.runtime)
     gain = gain_for(config)  # an unstable gain is refused before any device is touched
-    drivers = build_all(DriverContext(config, clock))
+    drivers = build_all(DriverContext.from_config(config, clock))
     pidfile = PidFile(runtime / paths.PID_FILE)
     pidfile.acquire()
     log = logs.get()

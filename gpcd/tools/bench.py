@@ -87,8 +87,8 @@ class _Block:
 
 def _full_service(config: Config, workdir: Path, clock: Any) -> ControlService:
     """The daemon's own wiring (telemetry file, control socket) on sim drivers, silent."""
-    return build_service(config, build_all(DriverContext(config, clock)), Supervisor(armed=True),
-                         clock, telemetry_path=workdir / "telemetry.csv",
+    return build_service(config, build_all(DriverContext.from_config(config, clock)),
+                         Supervisor(armed=True), clock, telemetry_path=workdir / "telemetry.csv",
                          socket_path=workdir / "control.sock",
                          notifier=Notifier.from_environ({}), state_dir=None, log=logs.silent())
 

@@ -81,7 +81,7 @@ def run(config: Config, duration_s: float, out: str | Path | None = None, *,
             raise ConfigError(str(out), "", f"cannot write: no such folder {str(folder)!r}")
     gain = gain_for(config)
     clock = VirtualClock()
-    drivers = build_all(DriverContext(config, clock))
+    drivers = build_all(DriverContext.from_config(config, clock))
     supervisor = Supervisor(armed=True)
     step = make_step(config, gain, supervisor)
     period_s = config.controller.period_s
