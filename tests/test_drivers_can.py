@@ -225,6 +225,19 @@ def test_error_passive_is_a_warning_not_a_fault(channel: str, node: can.BusABC) 
         assert drv.warning is None and drv.fault_reason is None
 
 
+def test_a_motor_alone_on_its_bus_reports_error_passive(channel: str, node: can.BusABC) -> None:
+    """The motor's ``warning`` is its link's: a motor without a CAN encoder still shows it."""
+    with motor(channel, VirtualClock(), torque_constant_nm_per_a=0.05) as mot:
+        heartbeat(node)
+        error_frame(node, canopen.ERROR_PASSIVE)
+        mot.write(0.0)  # sends, then drains the bus
+        assert mot.fault_reason is None
+        assert mot.warning is not None and "error-passive" in mot.warning
+        error_frame(node, canopen.ERROR_ACTIVE)
+        mot.write(0.0)
+        assert mot.warning is None
+
+
 def test_vanished_interface_is_a_fault(channel: str, node: can.BusABC) -> None:
     clock = VirtualClock()
     with encoder(channel, clock) as drv:

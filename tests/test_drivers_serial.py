@@ -14,7 +14,7 @@ from drivertools import make
 
 from drivers.base import DriverError
 from drivers.frames import BinaryFormat, encode_ascii, encode_binary
-from drivers.serial_inclinometer import SerialInclinometer
+from drivers.serial_inclinometer import BACKLOG_WARNING_NS, SerialInclinometer
 from gpcd.configreader import ConfigError
 from gpcd.runtime.clock import VirtualClock
 
@@ -118,6 +118,26 @@ def test_a_backlog_is_dropped_but_for_its_newest_tail(pty: tuple[int, str]) -> N
         settle()
         s = drv.poll()
         assert s is not None and s.value == pytest.approx(math.radians(0.5))
+
+
+def test_a_dropped_backlog_is_a_warning_for_a_second(pty: tuple[int, str]) -> None:
+    """``warning`` (``gpcd status``, logged on change) names the drop while it is recent."""
+    master, port = pty
+    clock = VirtualClock(1_000)
+    with serial_on(port, clock) as drv:
+        os.write(master, encode_binary(FMT, 0.5))
+        settle()
+        assert drv.poll() is not None and drv.warning is None  # keeping up: no warning
+        os.set_blocking(master, False)
+        assert os.write(master, encode_binary(FMT, 1.0) * 1000) == 8000
+        settle()
+        drv.poll()
+        assert drv.counters()["stale_bytes"] > 0
+        assert drv.warning is not None and "backlog" in drv.warning and port in drv.warning
+        clock.advance(BACKLOG_WARNING_NS - 1_000)
+        assert drv.warning is not None
+        clock.advance(1_000)
+        assert drv.warning is None
 
 
 def test_an_ascii_backlog_restarts_at_a_line(pty: tuple[int, str]) -> None:
