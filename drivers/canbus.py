@@ -124,15 +124,10 @@ class CanLink:
             self._discard_queue(bus)
         handlers = self.handlers
         for _ in range(MAX_MESSAGES):
-            try:
-                msg = bus.recv(0.0)
-            except (can.CanError, OSError) as exc:
-                self.fault_reason = f"CAN bus {self.name} lost: {exc}"
-                return
+            msg = self._receive(bus)
             if msg is None:
                 return
             now = self.clock()
-            self.received += 1
             if msg.is_error_frame:
                 self._error_frame(msg)
                 if self.fault_reason is not None:
@@ -150,18 +145,25 @@ class CanLink:
         """Drop the messages queued since open: drained a cap per cycle, each would be stamped
         "now" and corrupt the velocity estimate. Error frames still count (a bus-off is news)."""
         for _ in range(MAX_STALE_MESSAGES):
-            try:
-                msg = bus.recv(0.0)
-            except (can.CanError, OSError) as exc:
-                self.fault_reason = f"CAN bus {self.name} lost: {exc}"
-                return
+            msg = self._receive(bus)
             if msg is None:
                 return
-            self.received += 1
             if msg.is_error_frame:
                 self._error_frame(msg)
             else:
                 self.stale += 1
+
+    def _receive(self, bus: can.BusABC) -> can.Message | None:
+        """The next message arrived, without waiting, counted in ``received``; None when none
+        has, or when the bus is lost (then :attr:`fault_reason` says so)."""
+        try:
+            msg = bus.recv(0.0)
+        except (can.CanError, OSError) as exc:
+            self.fault_reason = f"CAN bus {self.name} lost: {exc}"
+            return None
+        if msg is not None:
+            self.received += 1
+        return msg
 
     def _error_frame(self, msg: can.Message) -> None:
         self.error_frames += 1
