@@ -14,6 +14,8 @@ from dataclasses import dataclass, field
 from types import TracebackType
 from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
 
+from gpcd.errors import GpcdError
+
 if TYPE_CHECKING:
     from gpcd.config import Config
     from gpcd.configreader import Section
@@ -24,7 +26,7 @@ Clock = Callable[[], int]
 """A monotonic clock in integer nanoseconds: ``time.monotonic_ns`` or a virtual clock."""
 
 
-class DriverError(Exception):
+class DriverError(GpcdError):
     """A device that cannot be opened or used: a runtime failure (exit status 1)."""
 
 

@@ -19,9 +19,9 @@ import sys
 from collections.abc import Sequence
 from typing import Any, NoReturn
 
-from drivers.base import DriverError
 from gpcd.config import Config, load
 from gpcd.configreader import ConfigError
+from gpcd.errors import GpcdError, RuntimeFailure, UsageError
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_FAULT = 0, 1, 2, 3
 
@@ -46,14 +46,6 @@ COMMANDS: dict[str, tuple[str, str]] = {
 }
 """Command → (its module of :mod:`gpcd.commands`, whose ``register(subparsers)`` adds it with
 its arguments; the one-line help ``gpcd --help`` shows)."""
-
-
-class UsageError(Exception):
-    """Bad arguments: one line, exit status 2."""
-
-
-class RuntimeFailure(Exception):
-    """A runtime failure a user can act on (no daemon, a port that will not open): exit 1."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -180,49 +172,47 @@ def _numerical_failure(exc: BaseException) -> str | None:
     return None
 
 
-def _unstable_gain(exc: BaseException) -> bool:
-    gpc = sys.modules.get("gpcd.gpc")  # not loaded: the exception cannot be one of its
-    return gpc is not None and isinstance(exc, gpc.UnstableGainError)
+def _user_error(exc: Exception, args: argparse.Namespace | None, prog: str) -> GpcdError | None:
+    """``exc`` as an error a user can act on: a :class:`GpcdError` as it is; any other
+    ``OSError`` (a state or runtime folder that cannot be written) as a :class:`RuntimeFailure`;
+    a numerical failure as a :class:`ConfigError` naming the section that drove it; None for
+    anything else (a bug: its traceback is for us)."""
+    if isinstance(exc, GpcdError):
+        return exc
+    if isinstance(exc, OSError):
+        return RuntimeFailure(f"{exc.strerror or exc}: {exc.filename or ''}".rstrip(": "))
+    key = _numerical_failure(exc)
+    if key is None:
+        return None
+    source = getattr(args, "config", None) or "the packaged config"
+    return ConfigError(str(source), key, "the numerics fail on these values "
+                       f"({_message(exc, prog)[:120]}); bring them nearer a rig's")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``gpcd ARGV``; every error a user can act on is one line on stderr, and the exit
+    status is its :attr:`GpcdError.exit_status`."""
     words = list(sys.argv[1:] if argv is None else argv)
     command = command_of(words)
     prog = "gpcd" if command is None else f"gpcd {command}"
-
-    def error(exc: BaseException, status: int) -> int:
-        print(f"{prog}: error: {_message(exc, prog)}", file=sys.stderr)
-        return status
-
     args = None
     try:
         args = build_parser(command).parse_args(words)
         status: int = args.func(args)
         return status
-    except (UsageError, ConfigError) as exc:
-        return error(exc, EXIT_USAGE)
-    except (RuntimeFailure, DriverError) as exc:
-        return error(exc, EXIT_FAILURE)
     except BrokenPipeError:
         # The reader went away (``gpcd probe | head -1``): not an error of ours; no message,
         # and stdout to /dev/null so the interpreter's last flush does not complain.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_FAILURE
-    except OSError as exc:  # a state or runtime folder that cannot be written, say
-        text = f"{exc.strerror or exc}: {exc.filename or ''}".rstrip(": ")
-        return error(RuntimeFailure(text), EXIT_FAILURE)
     except KeyboardInterrupt:
         return 130
     except Exception as exc:
-        if _unstable_gain(exc):
-            return error(exc, EXIT_USAGE)
-        key = _numerical_failure(exc)
-        if key is not None:
-            source = getattr(args, "config", None) or "the packaged config"
-            return error(ConfigError(str(source), key, "the numerics fail on these values "
-                                     f"({_message(exc, prog)[:120]}); bring them nearer a "
-                                     "rig's"), EXIT_USAGE)
-        raise
+        error = _user_error(exc, args, prog)
+        if error is None:
+            raise
+        print(f"{prog}: error: {_message(error, prog)}", file=sys.stderr)
+        return error.exit_status
 
 
 def run() -> NoReturn:

@@ -15,6 +15,8 @@ from typing import Any, TypeVar
 
 import yaml
 
+from gpcd.errors import GpcdError
+
 T = TypeVar("T")
 
 MAX_CONFIG_BYTES = 1 << 20
@@ -121,8 +123,10 @@ def load_yaml(text: str) -> Any:
     return yaml.load(text, Loader=_Loader)  # safe: _Loader is a SafeLoader
 
 
-class ConfigError(ValueError):
+class ConfigError(GpcdError, ValueError):
     """A configuration a user can fix: printed as one line, exit status 2."""
+
+    exit_status = 2
 
     def __init__(self, source: str, key: str, reason: str) -> None:
         self.source = source

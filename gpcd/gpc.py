@@ -14,13 +14,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from gpcd.errors import GpcdError
 from gpcd.model import PlantParams, discrete_model
 
 STATE_NAMES = ("theta1", "theta1_dot", "theta2_dot", "u_prev")
 
 
-class UnstableGainError(ValueError):
-    """The closed loop of a gain has spectral radius ≥ 1: it must never run."""
+class UnstableGainError(GpcdError, ValueError):
+    """The closed loop of a gain has spectral radius ≥ 1: it must never run (bad input, exit
+    status 2: the values chose the gain)."""
+
+    exit_status = 2
 
 
 @dataclass(frozen=True)

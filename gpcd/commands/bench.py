@@ -9,12 +9,12 @@ from typing import Any
 from gpcd.cli import (
     EXIT_FAILURE,
     EXIT_OK,
-    UsageError,
     add_common,
     config_of,
     positive_float,
     print_json,
 )
+from gpcd.errors import UsageError
 from gpcd.tools import bench
 
 

@@ -11,7 +11,8 @@ import argparse
 
 import numpy as np
 
-from gpcd.cli import EXIT_OK, UsageError, add_common, config_of, positive_float, print_json
+from gpcd.cli import EXIT_OK, add_common, config_of, positive_float, print_json
+from gpcd.errors import UsageError
 from gpcd.gain import gain_for
 from gpcd.safety import RUNNING
 from gpcd.tools import simulate

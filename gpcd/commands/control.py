@@ -18,12 +18,11 @@ from typing import Any
 from gpcd.cli import (
     EXIT_FAULT,
     EXIT_OK,
-    RuntimeFailure,
-    UsageError,
     add_common,
     config_of,
     print_json,
 )
+from gpcd.errors import RuntimeFailure, UsageError
 from gpcd.runtime import faultlatch, paths
 from gpcd.runtime.control_socket import ControlError, NoDaemon, request
 from gpcd.runtime.pidfile import holder

@@ -21,13 +21,12 @@ from typing import TYPE_CHECKING, Any
 
 from gpcd.cli import (
     EXIT_OK,
-    RuntimeFailure,
-    UsageError,
     add_common,
     config_of,
     positive_float,
     print_json,
 )
+from gpcd.errors import RuntimeFailure, UsageError
 
 if TYPE_CHECKING:
     from sim.emulator import CanDrive, Emulator, EmulatorOptions, Push

@@ -31,14 +31,13 @@ from drivers.registry import build
 from gpcd.cli import (
     EXIT_FAILURE,
     EXIT_OK,
-    RuntimeFailure,
-    UsageError,
     add_common,
     config_of,
     positive_float,
     print_json,
 )
 from gpcd.config import Config
+from gpcd.errors import RuntimeFailure, UsageError
 
 BASELINE_S = 0.3
 """The shortest still time before the pulse [s]; at least a quiet window (``--pulse-s``) long."""

@@ -6,8 +6,9 @@ import argparse
 import os
 import sys
 
-from gpcd.cli import RuntimeFailure, add_common, config_of, positive_float
+from gpcd.cli import add_common, config_of, positive_float
 from gpcd.config import Config
+from gpcd.errors import RuntimeFailure
 from gpcd.runtime import daemon, logs, paths, safefile
 from gpcd.runtime.pidfile import AlreadyRunning
 

@@ -13,8 +13,6 @@ from types import FrameType
 
 from gpcd.cli import (
     EXIT_OK,
-    RuntimeFailure,
-    UsageError,
     add_common,
     config_of,
     positive_float,
@@ -22,6 +20,7 @@ from gpcd.cli import (
 )
 from gpcd.commands.plot import check_output
 from gpcd.config import DEFAULT_CONFIG
+from gpcd.errors import RuntimeFailure, UsageError
 from gpcd.tools import sweep
 
 

@@ -24,6 +24,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from gpcd.errors import GpcdError
+
 MAX_REQUEST = 4096
 """Longest request line [bytes]."""
 MAX_BRACKETS = 16
@@ -46,7 +48,7 @@ CONNECT_RETRY_S = (0.002, 0.05)
 Handler = Callable[[dict[str, Any]], dict[str, Any]]
 
 
-class ControlError(Exception):
+class ControlError(GpcdError):
     """Talking to the daemon failed; the message says why, in one line."""
 
 

@@ -10,10 +10,11 @@ import fcntl
 import os
 from pathlib import Path
 
+from gpcd.errors import GpcdError
 from gpcd.runtime import safefile
 
 
-class AlreadyRunning(Exception):
+class AlreadyRunning(GpcdError):
     """The runtime directory is not ours to take: another daemon holds it, or another user
     owns it."""
 

@@ -28,11 +28,12 @@ from typing import Any
 import numpy as np
 
 from gpcd.config import Config, DriversConfig
+from gpcd.errors import UsageError
 from gpcd.gpc import Gain
 from gpcd.model import PlantParams
 
 
-class CalibrationError(ValueError):
+class CalibrationError(UsageError, ValueError):
     """A run that cannot give a bias: too short, not running, not steady."""
 
 

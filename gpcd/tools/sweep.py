@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from gpcd.config import Config, parse
+from gpcd.errors import UsageError
 from gpcd.gain import GainRefused
 
 PARAMETERS: dict[str, str] = {
@@ -68,7 +69,7 @@ MAX_AXIS_POINTS = 10_000
 """The most values of one axis (a grid of up to 10⁸ points: far beyond any sweep's time)."""
 
 
-class SweepError(ValueError):
+class SweepError(UsageError, ValueError):
     """A sweep specification a user can fix (an unknown parameter, a bad grid)."""
 
 
