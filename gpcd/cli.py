@@ -86,7 +86,20 @@ def add_common(parser: argparse.ArgumentParser, *, json_flag: bool = True) -> No
 
 
 def config_of(args: argparse.Namespace) -> Config:
-    return load(args.config)
+    """The ``--config`` of ``args``, loaded and checked, its driver kinds against the registry's
+    (:func:`driver_kinds`): a command that builds no driver (``gain``, ``status``) refuses a typo
+    in a kind as well, before any other check of the drivers."""
+    return load(args.config, driver_kinds)
+
+
+def driver_kinds(role: str, kind: str) -> Sequence[str]:
+    """The kinds to name for ``role``: the built-in ones when ``kind`` is one of them, else every
+    kind the registry knows, plug-ins included. No driver module is imported."""
+    from drivers.registry import BUILTIN, known_kinds
+
+    # A built-in kind is taken without listing the installed plug-ins (an entry-point scan of
+    # every distribution: tens of ms on each control command's start).
+    return list(BUILTIN[role]) if kind in BUILTIN[role] else known_kinds(role)
 
 
 def print_json(value: Any) -> None:
