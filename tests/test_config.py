@@ -494,3 +494,51 @@ def test_the_daemon_writes_a_relative_telemetry_path_beside_its_config(tmp_path:
     assert proc.returncode == 0, proc.stderr
     assert (folder / "run.csv").read_text("ascii").startswith("cycle,t,")
     assert not (elsewhere / "run.csv").exists()
+
+
+# --- issue 9 item 5: the config and the driver registry apart -----------------------------------
+
+def test_the_config_imports_no_driver() -> None:
+    """``gpcd.config`` reads the drivers section without asking the registry (no cycle
+    drivers.base ⇢ gpcd.config ⇢ drivers.registry): importing it and loading a config imports
+    no module of ``drivers``."""
+    code = ("import sys\nfrom gpcd.config import load\nload()\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'drivers'))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert (proc.returncode, proc.stdout) == (0, "[]\n"), proc.stderr
+
+
+RIG_OF_LASERS = "drivers:\n" + "".join(f"  {role}: {{kind: laser, port: /dev/x}}\n"
+                                       for role in ("inclinometer", "encoder", "motor"))
+
+
+def test_driver_kinds_are_checked_against_what_the_caller_passes() -> None:
+    """Without ``driver_kinds`` a kind is the registry's to refuse when it builds; with it, a
+    kind outside the list is refused by its dotted key, before the mixing check."""
+    assert parse(RIG_OF_LASERS, "<rig>").drivers.motor.kind == "laser"
+    assert dict(parse(RIG_OF_LASERS, "<rig>").drivers.motor.options) == {"port": "/dev/x"}
+    asked: list[tuple[str, str]] = []
+
+    def kinds(role: str, kind: str) -> list[str]:
+        asked.append((role, kind))
+        return ["sim", "none"] if role == "motor" else ["sim"]
+
+    with pytest.raises(ConfigError) as info:
+        parse(RIG_OF_LASERS, "<rig>", driver_kinds=kinds)
+    assert (info.value.key, info.value.reason) == ("drivers.inclinometer.kind",
+                                                   "must be one of sim, not 'laser'")
+    assert asked == [("inclinometer", "laser")]
+    with pytest.raises(ConfigError) as info:
+        parse("drivers: {encoder: {kind: laser}}\n", "<mixed>", driver_kinds=kinds)
+    assert info.value.key == "drivers.encoder.kind" and "must be one of sim" in info.value.reason
+    assert parse("drivers: {motor: {kind: none}}\n", "<dry>", driver_kinds=kinds).drivers.all_sim
+
+
+def test_the_command_line_checks_driver_kinds_for_commands_that_build_none(
+        cli: Cli, write_config: Callable[..., Path]) -> None:
+    """``gpcd gain`` builds no driver, yet refuses a kind no driver has, naming the known."""
+    path = write_config(RIG_OF_LASERS)
+    r = cli(["gain", "--config", path])
+    assert r.status == 2 and r.err.count("\n") == 1
+    assert f"{path}: drivers.inclinometer.kind: must be one of sim, serial" in r.err
