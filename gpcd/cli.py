@@ -6,7 +6,8 @@ command from :data:`COMMANDS` without importing any of them.
 
 Exit statuses (DESIGN.md): 0 success; 1 a runtime failure; 2 bad input, as one line naming the
 file, the key and the reason; 3 the daemon ended after a safety fault. Every one-line error is
-printed here, once, as ``gpcd COMMAND: error: MESSAGE``.
+printed here, once, as ``gpcd COMMAND: error: MESSAGE``: any :class:`gpcd.errors.GpcdError`,
+with the exit status it carries (:func:`main`).
 """
 
 from __future__ import annotations
