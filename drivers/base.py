@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from types import TracebackType
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeVar
 
+from gpcd.errors import GpcdError
+
 if TYPE_CHECKING:
     from gpcd.configreader import Section
     from gpcd.model import PlantParams
@@ -26,7 +28,7 @@ Clock = Callable[[], int]
 """A monotonic clock in integer nanoseconds: ``time.monotonic_ns`` or a virtual clock."""
 
 
-class DriverError(Exception):
+class DriverError(GpcdError):
     """A device that cannot be opened or used: a runtime failure (exit status 1)."""
 
 
