@@ -4,8 +4,9 @@ The loop calls ``poll()`` and ``write()`` once per control cycle. They never blo
 in the loop: a driver that loses its device sets :attr:`Driver.fault_reason`, which the loop
 latches as a safety fault (zero torque). ``poll()`` is the sensors' template method (the fault
 guard, the stamp, the count) over each driver's ``_read()``; a condition short of a fault is the
-driver's :attr:`Driver.warning`. A driver sees of the config only its :class:`DriverContext`. Lifecycle as in ros2_control: the constructor parses
-options and does no I/O, :meth:`Driver.open` acquires the device, :meth:`Driver.close` releases it.
+driver's :attr:`Driver.warning`. A driver sees of the config only its :class:`DriverContext`.
+Lifecycle as in ros2_control: the constructor parses options and does no I/O, :meth:`Driver.open`
+acquires the device, :meth:`Driver.close` releases it.
 """
 
 from __future__ import annotations
