@@ -1,4 +1,5 @@
-"""Wire codecs, byte-exact: inclinometer frames and lines, unwrapping, CANopen, error frames."""
+"""drivers.frames, byte-exact: inclinometer binary frames (checksums against published values,
+every field type), ASCII lines, and the scanners that resynchronise on both."""
 
 from __future__ import annotations
 
@@ -7,7 +8,6 @@ import struct
 
 import pytest
 
-from drivers import canopen
 from drivers.frames import (
     BinaryFormat,
     BinaryScanner,
@@ -23,7 +23,6 @@ from drivers.frames import (
     sum8,
     xor8,
 )
-from drivers.unwrap import Unwrapper, wrap_delta
 
 
 def crc16_bitwise(data: bytes) -> int:
@@ -230,67 +229,3 @@ def test_scanners_restart_at_the_first_frame_or_line_after_a_gap() -> None:
     assert text.feed(lines[begin:]) == 3.0 and text.bad_bytes == 0
     assert text.restart(lines, 4) == 4 and text.in_sync  # already at a line start
     assert text.restart(b"12345", 2) == 2 and not text.in_sync
-
-
-@pytest.mark.parametrize("floor,ceiling", [(0, 255), (0, 65535), (0, 2**32 - 1), (0, 999),
-                                           (1000, 4999), (0, 6), (3, 9)])
-def test_unwrap_reconstructs_a_random_walk_at_any_ceiling(floor: int, ceiling: int) -> None:
-    period = ceiling - floor + 1
-    rng = random.Random(period)
-    step = max(1, (period - 1) // 2 - 1)
-    true = rng.randrange(-10 * period, 10 * period)
-    start = true
-    unwrapper = Unwrapper(period)
-    first = unwrapper.update(floor + (true - floor) % period)
-    for _ in range(2000):
-        true += rng.randint(-step, step)
-        raw = floor + (true - floor) % period
-        assert floor <= raw <= ceiling
-        assert unwrapper.update(raw) - first == true - start
-
-
-def test_wrap_delta_is_the_shortest_difference() -> None:
-    assert wrap_delta(65535, 65536) == -1
-    assert wrap_delta(-65535, 65536) == 1
-    assert wrap_delta(2, 7) == 2 and wrap_delta(4, 7) == -3 and wrap_delta(-4, 7) == 3
-    assert wrap_delta(2**32 - 5, 2**32) == -5
-    with pytest.raises(ValueError):
-        Unwrapper(1)
-
-
-def test_canopen_pdo_codecs_byte_exact() -> None:
-    assert canopen.encode_int(-2, "int32") == b"\xfe\xff\xff\xff"
-    assert canopen.encode_int(0x01020304, "uint32", offset=2) == b"\x00\x00\x04\x03\x02\x01"
-    assert canopen.encode_int(-1000, "int16") == b"\x18\xfc"
-    assert canopen.decode_int(b"\x00\x00\x04\x03\x02\x01", "uint32", 2) == 0x01020304
-    assert canopen.decode_int(b"\xfe\xff\xff\xff\x00", "int32") == -2
-    assert canopen.decode_int(b"\xfe\xff\xff", "int32") is None
-    buf = bytearray(4)
-    canopen.pack_int_into(buf, -1000, "int16", 2)
-    assert buf == b"\x00\x00\x18\xfc"
-    assert canopen.int_range("int16") == (-32768, 32767)
-    assert canopen.int_range("uint32") == (0, 2**32 - 1)
-    with pytest.raises(ValueError):
-        canopen.encode_int(40000, "int16")
-
-
-def test_canopen_nmt_and_heartbeat() -> None:
-    assert canopen.encode_nmt(canopen.NMT_START, 5) == b"\x01\x05"
-    assert canopen.encode_heartbeat(canopen.OPERATIONAL) == b"\x05"
-    assert canopen.decode_heartbeat(b"\x85") == 0x05  # the node-guarding toggle bit is dropped
-    assert canopen.decode_heartbeat(b"\x7f") == 0x7F
-    assert canopen.decode_heartbeat(b"") is None
-
-
-def test_error_frames_as_the_kernel_writes_them() -> None:
-    # linux/can/error.h: CAN_ERR_BUSOFF 0x40; CAN_ERR_CRTL 0x04 with data[1] the status.
-    assert canopen.decode_error_frame(0x40, bytes(8)) == canopen.ERROR_BUS_OFF
-    assert canopen.decode_error_frame(0x04, b"\x00\x10" + bytes(6)) == canopen.ERROR_PASSIVE
-    assert canopen.decode_error_frame(0x04, b"\x00\x20" + bytes(6)) == canopen.ERROR_PASSIVE
-    assert canopen.decode_error_frame(0x04, b"\x00\x08" + bytes(6)) == canopen.ERROR_WARNING
-    assert canopen.decode_error_frame(0x04, b"\x00\x40" + bytes(6)) == canopen.ERROR_ACTIVE
-    assert canopen.decode_error_frame(0x100, bytes(8)) == canopen.ERROR_ACTIVE
-    assert canopen.decode_error_frame(0x08, bytes(8)) == canopen.ERROR_OTHER  # protocol error
-    for state in (canopen.ERROR_BUS_OFF, canopen.ERROR_PASSIVE, canopen.ERROR_WARNING,
-                  canopen.ERROR_ACTIVE):
-        assert canopen.decode_error_frame(*canopen.encode_error_frame(state)) == state
