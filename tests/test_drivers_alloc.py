@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import gc
 import os
+import select
 import sys
 import tty
 import uuid
@@ -54,6 +55,9 @@ def test_counter_and_iio_dac(tmp_path: Path) -> None:
 
 
 def test_serial_with_a_streaming_sensor() -> None:
+    """Every cycle the sensor sends one frame and two bytes of noise, and the poll comes once they
+    are readable: the measure is of a driver that parses a frame each cycle, however fast or slow
+    the pty hands the bytes over. Afterwards every byte sent is accounted for, exactly."""
     fmt = BinaryFormat(b"\x55\x53", 8, 2, "int16le", 0.01, "crc16-modbus")
     frame = encode_binary(fmt, 1.25) + b"\x00\x13"  # and two bytes of noise each time
     master, slave = os.openpty()
@@ -64,17 +68,22 @@ def test_serial_with_a_streaming_sensor() -> None:
                                           "checksum": "crc16-modbus"})
     try:
         with drv:
+            fd = drv.serial.fd  # type: ignore[attr-defined]
+
             def cycle() -> None:
-                try:
-                    os.write(master, frame)
-                except BlockingIOError:
-                    pass
+                assert os.write(master, frame) == len(frame)
+                select.select([fd], [], [], 1.0)
                 drv.poll()  # type: ignore[attr-defined]
 
             assert growth(cycle) < SLACK_BLOCKS
+            while select.select([fd], [], [], 0.2)[0]:  # the bytes of the last cycle, if late
+                drv.poll()  # type: ignore[attr-defined]
+            sent = 1000 + CYCLES
             assert drv.fault_reason is None
-            assert drv.counters()["frames"] > CYCLES // 2 and drv.bad_bytes > CYCLES // 2
-            assert len(drv.scanner.buffer) < 64  # type: ignore[attr-defined]
+            held = len(drv.scanner.buffer)  # type: ignore[attr-defined]
+            assert held < 2  # at most the last noise byte, until a header proves it is not one
+            assert drv.counters()["frames"] == sent and drv.bad_bytes + held == 2 * sent
+            assert drv.counters()["stale_bytes"] == 0
     finally:
         os.close(master)
         os.close(slave)
