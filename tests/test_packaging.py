@@ -1,6 +1,7 @@
 """Packaging (issue 2 item 1): a wheel built from a copy of the source holds the packages gpcd,
 drivers and sim (every module of the tree), the default configs as ``gpcd.configs``, the console
-script ``gpcd``; and unpacked on its own it runs on the embedded sim default."""
+script ``gpcd``; unpacked on its own it runs on the embedded sim default; and installed by pip
+into a clean venv (issue 9) a command from each subpackage works, run outside the checkout."""
 
 from __future__ import annotations
 
@@ -118,3 +119,80 @@ def test_the_unpacked_wheel_lists_and_shows_its_configs(wheel: Path, tmp_path: P
     assert [line.split()[0] for line in listed.stdout.splitlines()] == sorted(
         p.stem for p in (ROOT / "config").glob("*.yaml"))
     assert gpcd("--version").stdout == f"gpcd {version}\n"
+
+
+@pytest.fixture(scope="module")
+def installed(wheel: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A clean venv (no system site-packages) with the wheel and its dependencies installed as a
+    user's ``pip install`` does; returns its ``bin`` folder. On this project's machine the venv
+    takes 5 s and the install 11 s with pip's cache warm (21 s together beside a running
+    suite), well under CI's minute, so the
+    dependencies really are resolved from the wheel's metadata rather than borrowed from the
+    test's interpreter."""
+    venv = tmp_path_factory.mktemp("venv") / "v"
+    proc = subprocess.run([sys.executable, "-m", "venv", str(venv)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    bin_dir = venv / "bin"
+    proc = subprocess.run([str(bin_dir / "python"), "-m", "pip", "install", "--quiet",
+                           "--disable-pip-version-check", str(wheel)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return bin_dir
+
+
+def run_installed(bin_dir: Path, cwd: Path, *argv: str) -> subprocess.CompletedProcess[str]:
+    """``argv[0]`` from the venv's ``bin``, in ``cwd`` (outside the checkout, so the checkout is
+    not on ``sys.path``) and without the test's PYTHONPATH."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
+    return subprocess.run([str(bin_dir / argv[0]), *argv[1:]], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_the_installed_wheel_imports_every_package_from_its_venv(installed: Path,
+                                                                 tmp_path: Path) -> None:
+    """Each package and subpackage the commands below exercise is the venv's copy."""
+    packages = ("gpcd", "gpcd.configs", "gpcd.commands", "gpcd.runtime", "gpcd.tools",
+                "drivers", "sim", "sim.figures")
+    code = ("import importlib, sys; "
+            "print('\\n'.join(importlib.import_module(n).__file__ for n in sys.argv[1:]))")
+    proc = run_installed(installed, tmp_path, "python", "-c", code, *packages)
+    assert proc.returncode == 0, proc.stderr
+    site = installed.parent / "lib"
+    files = proc.stdout.splitlines()
+    assert len(files) == len(packages)
+    for name, file in zip(packages, files):
+        assert Path(file).is_relative_to(site), (name, file)
+        assert Path(file).as_posix().endswith(name.replace(".", "/") + "/__init__.py")
+
+
+def test_the_installed_wheel_runs_a_command_from_each_subpackage(wheel: Path, installed: Path,
+                                                                 tmp_path: Path) -> None:
+    """A non-editable install, as users and systemd/README.md install it: ``gpcd --version`` and
+    ``gpcd config show sim`` (gpcd, gpcd.configs), ``gpcd gain --json`` (gpcd.gain),
+    ``gpcd simulate`` (gpcd.tools, sim, drivers), ``gpcd status`` on an empty runtime folder
+    (gpcd.runtime: exit 1, no daemon) and the README figure scripts' package (sim.figures)."""
+    version = Parser().parsestr(dist_info(wheel, "METADATA"))["Version"]
+
+    def gpcd(*args: str) -> subprocess.CompletedProcess[str]:
+        return run_installed(installed, tmp_path, "gpcd", *args)
+
+    shown = gpcd("--version")
+    assert (shown.returncode, shown.stdout) == (0, f"gpcd {version}\n"), shown.stderr
+    shown = gpcd("config", "show", "sim")
+    assert shown.returncode == 0, shown.stderr
+    assert shown.stdout == (ROOT / "config" / "sim.yaml").read_text("utf-8")
+    gain = gpcd("gain", "--json")
+    assert gain.returncode == 0, gain.stderr
+    assert json.loads(gain.stdout)["horizon"] == 40
+    sim = gpcd("simulate", "--duration", "0.2", "--json")
+    assert sim.returncode == 0, sim.stderr
+    summary = json.loads(sim.stdout)
+    assert summary["steps"] == 20 and summary["fault"] is None
+    runtime = tmp_path / "run"
+    runtime.mkdir()
+    status = gpcd("status", "--runtime-dir", str(runtime))
+    assert status.returncode == 1
+    assert "no gpcd daemon is running" in status.stderr
+    figures = run_installed(installed, tmp_path, "python", "-c", "import sim.figures")
+    assert figures.returncode == 0, figures.stderr
