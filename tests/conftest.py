@@ -114,8 +114,13 @@ MARKERS = {"timing": TIMING, "integration": INTEGRATION}
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Mark each collected test from the tables; a listed name its module no longer defines
-    (a renamed or moved test) is an error, so the tables cannot go stale silently."""
+    """Mark each collected test from the tables; a listed module or test that no longer exists
+    (renamed or moved) is an error, so the tables cannot go stale silently."""
+    here = Path(__file__).parent
+    for marker, table in MARKERS.items():
+        gone = sorted(name for name in table if not (here / name).is_file())
+        if gone:
+            raise pytest.UsageError(f"tests/conftest.py: {marker} lists {gone}, not in tests/")
     for item in items:
         if not isinstance(item, pytest.Function):
             continue
