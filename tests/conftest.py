@@ -51,6 +51,7 @@ INTEGRATION: dict[str, frozenset[str]] = {
     }),
     "test_config.py": frozenset({
         "test_refusal_as_a_process",
+        "test_the_config_imports_no_driver",
         "test_the_daemon_writes_a_relative_telemetry_path_beside_its_config",
     }),
     "test_control.py": frozenset({
