@@ -114,11 +114,11 @@ def test_the_kalman_loop_ratio_of_a_rig_config_runs_on_sim_drivers() -> None:
 
 
 @pytest.mark.parametrize(("content", "words"), [
-    (None, "cannot read: No such file or directory"),
+    (None, "no such file"),
     ("dir", "cannot read: Is a directory"),
-    (b"\xff\xfe\n", "not a telemetry CSV (not ASCII text)"),
+    (b"\xff\xfe\n", "not a gpcd telemetry CSV (not ASCII text)"),
     (b"a,b\n1,2\n", "no column 'state' in the header"),
-    (b"t,theta2,u,state\n0,x,0,running\n", "not a telemetry CSV (could not convert"),
+    (b"t,theta2,u,state\n0,x,0,running\n", "line 2, column 'theta2': 'x' is not a number"),
 ])
 def test_a_bad_run_is_one_line_without_class_names(content: bytes | str | None, words: str,
                                                    tmp_path: Path,

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from gpcd.tools.plot import read_run
+from gpcd.tools.runs import read_run
 
 Cli = Callable[[list[Any]], Any]
 """The ``cli`` fixture of conftest.py: runs gpcd in-process, returns (status, out, err)."""
@@ -48,7 +48,7 @@ def test_read_run_gives_the_columns(runs: list[Path]) -> None:
     assert run["t"].shape == (200,)
     assert run["t"][1] == pytest.approx(0.01)
     assert {"theta1", "theta1_dot", "theta2_dot", "voltage"} <= set(run)
-    assert "state" not in run
+    assert set(run["state"]) <= {"disarmed", "idle", "running", "fault", "stopping"}
 
 
 def test_one_run(runs: list[Path], tmp_path: Path, cli: Cli) -> None:

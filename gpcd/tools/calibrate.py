@@ -19,7 +19,6 @@ simulating the configured loop, noise-free, with a known bias (:func:`simulated_
 
 from __future__ import annotations
 
-import csv
 import math
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -30,6 +29,7 @@ import numpy as np
 from gpcd.config import Config, DriversConfig
 from gpcd.gpc import Gain
 from gpcd.model import PlantParams
+from gpcd.tools.runs import read_run
 
 
 class CalibrationError(ValueError):
@@ -129,26 +129,7 @@ def steady_rows(columns: dict[str, np.ndarray], settle_s: float) -> np.ndarray:
 
 
 def read_telemetry(path: str | Path) -> dict[str, np.ndarray]:
-    """The columns calibration needs from a telemetry CSV: t, theta2, u and whether running."""
-    t, theta2, u, running = [], [], [], []
-    try:
-        with open(path, newline="", encoding="ascii") as f:
-            reader = csv.DictReader(f)
-            missing = {"t", "theta2", "u", "state"} - set(reader.fieldnames or ())
-            if missing:
-                raise CalibrationError(f"{path}: no column {sorted(missing)[0]!r} in the header")
-            for row in reader:
-                t.append(float(row["t"]))
-                theta2.append(float(row["theta2"]))
-                u.append(float(row["u"]))
-                running.append(row["state"] == "running")
-    except CalibrationError:
-        raise
-    except OSError as exc:
-        raise CalibrationError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except UnicodeDecodeError:
-        raise CalibrationError(f"{path}: not a telemetry CSV (not ASCII text)") from None
-    except ValueError as exc:
-        raise CalibrationError(f"{path}: not a telemetry CSV ({exc})") from None
-    return {"t": np.asarray(t), "theta2": np.asarray(theta2), "u": np.asarray(u),
-            "running": np.asarray(running, dtype=bool)}
+    """The columns calibration needs from a telemetry CSV (:func:`gpcd.tools.runs.read_run`):
+    t [s], theta2 [rad], u [N m] and whether the controller was running (from ``state``)."""
+    c = read_run(path, ("state", "t", "theta2", "u"))
+    return {"t": c["t"], "theta2": c["theta2"], "u": c["u"], "running": c["state"] == "running"}

@@ -13,6 +13,7 @@ import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 from gpcd.configreader import ConfigError  # noqa: E402
+from gpcd.tools.runs import read_run  # noqa: E402
 
 PANELS = (
     ("theta1", np.degrees, "θ1 [deg]", "(a) body angle"),
@@ -20,33 +21,8 @@ PANELS = (
     ("theta2_dot", None, "θ̇2 [rad/s]", "(c) wheel velocity"),
     ("voltage", None, "input [V]", "(d) motor command"),
 )
-
-
-def read_run(path: str | Path) -> dict[str, np.ndarray]:
-    """A telemetry CSV as columns; the ``state`` column is dropped."""
-    p = Path(path)
-    try:
-        lines = p.read_text(encoding="ascii").splitlines()
-    except FileNotFoundError:
-        raise ConfigError(str(p), "", "no such file") from None
-    except OSError as exc:
-        raise ConfigError(str(p), "", f"cannot read: {exc.strerror}") from None
-    except ValueError as exc:
-        raise ConfigError(str(p), "", f"not a gpcd telemetry CSV ({exc})") from None
-    header = lines[0].strip().split(",") if lines else []
-    keep = [j for j, name in enumerate(header) if name != "state"]
-    names = [header[j] for j in keep]
-    missing = [n for n, *_ in PANELS if n not in names] + (["t"] if "t" not in names else [])
-    if missing:
-        raise ConfigError(str(p), "", f"not a gpcd telemetry CSV: no column {missing[0]!r}")
-    if len(lines) < 2:
-        # loadtxt would only warn, and the figure would be empty.
-        raise ConfigError(str(p), "", "no rows: the run recorded no cycle")
-    try:
-        data = np.loadtxt(lines[1:], delimiter=",", usecols=keep, ndmin=2)
-    except ValueError as exc:
-        raise ConfigError(str(p), "", f"not a gpcd telemetry CSV ({exc})") from None
-    return {name: data[:, i] for i, name in enumerate(names)}
+COLUMNS = ("t", *(name for name, *_ in PANELS))
+"""The columns a run must have to be plotted."""
 
 
 TRUE_VELOCITY = "theta1_dot_true"
@@ -59,7 +35,7 @@ def plot_runs(paths: Sequence[str], output: str, *, labels: Sequence[str] | None
     (its suffix names the format)."""
     if labels and len(labels) != len(paths):
         raise ConfigError("--label", "", f"{len(labels)} labels for {len(paths)} runs")
-    runs = [read_run(p) for p in paths]
+    runs = [read_run(p, COLUMNS) for p in paths]
     names = list(labels) if labels else [Path(p).stem for p in paths]
     fig = figure(runs, names, title=title, voltage_limit=voltage_limit)
     try:
