@@ -20,7 +20,7 @@ from drivertools import GPCD, close_rig, emulated_rig, wait_for_frames
 from drivers.base import DriverContext
 from drivers.registry import build_all
 from gpcd.cli import main as gpcd_main
-from gpcd.commands.jog import Recording, assess, run_jog
+from gpcd.tools.jog import Recording, assess, run_jog
 from gpcd.config import Config, load
 from gpcd.runtime.clock import VirtualClock
 from sim.emulator import Emulator, EmulatorOptions
@@ -42,7 +42,7 @@ def jog_in_process(tmp_path: Path, motor_sign: int, encoder_sign: int,
         wait_for_frames(drivers)
 
     try:
-        rec = run_jog(drivers.inclinometer, drivers.encoder, drivers.motor, clock, wait_until,
+        rec = run_jog(drivers, clock, wait_until,
                       torque_nm=0.05, pulse_s=0.2, period_s=0.01, max_wheel_speed_rad_s=1500)
     finally:
         close_rig(emulator, drivers)
@@ -199,7 +199,7 @@ def test_jog_on_the_unheld_emulator_refuses_sign_advice(tmp_path: Path) -> None:
         wait_for_frames(drivers)
 
     try:
-        rec = run_jog(drivers.inclinometer, drivers.encoder, drivers.motor, clock, wait_until,
+        rec = run_jog(drivers, clock, wait_until,
                       torque_nm=0.05, pulse_s=0.2, period_s=0.01, max_wheel_speed_rad_s=1500)
     finally:
         close_rig(emulator, drivers)
