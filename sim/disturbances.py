@@ -10,6 +10,7 @@ force after each, so the rig applies an event by copying three numbers (no searc
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 
 from gpcd.config import Disturbance
@@ -28,6 +29,17 @@ class Schedule:
     inertia: tuple[float, ...] = ()
     ml: tuple[float, ...] = ()
     ml_lateral: tuple[float, ...] = ()
+
+    def index(self, t_ns: float) -> int:
+        """The event in force at ``t_ns`` [ns from the start]: its index, -1 before the first."""
+        return bisect_right(self.times_ns, t_ns) - 1
+
+    def torque_at(self, t_s: float) -> float:
+        """The total C1 [N m] at ``t_s`` [s from the start] (a bisection: not for the cycle).
+        ``t_s`` is not rounded to a nanosecond: an event starts at its time, not a rounding
+        early (a plant time summed from steps falls just short of it)."""
+        i = self.index(t_s * 1e9)
+        return self.torque_nm[i] if i >= 0 else 0.0
 
 
 def _ns(t_s: float) -> int:
@@ -61,3 +73,17 @@ def schedule(disturbances: tuple[Disturbance, ...]) -> Schedule:
         totals = [a + b for a, b in zip(totals, changes[t])]
         rows.append(totals)
     return Schedule(tuple(times), *(tuple(r[j] for r in rows) for j in range(4)))
+
+
+def parse_push(text: str) -> Disturbance:
+    """A push of the command line, ``"AT_S:TORQUE_NM"`` or ``"AT_S:TORQUE_NM:DURATION_S"``
+    (0.1 s by default): the ``impulse`` entry of ``sim.disturbances``. Raises ValueError."""
+    parts = text.split(":")
+    if len(parts) not in (2, 3):
+        raise ValueError(f"a push is AT_S:TORQUE_NM[:DURATION_S], not {text!r}")
+    values = [float(p) for p in parts]
+    if not all(math.isfinite(v) for v in values) or values[0] < 0 or (
+            len(values) == 3 and values[2] <= 0):
+        raise ValueError(f"a push needs a time >= 0 and a duration > 0, not {text!r}")
+    at_s, torque_nm, duration_s = (*values, 0.1) if len(values) == 2 else values
+    return Disturbance("impulse", start_s=at_s, duration_s=duration_s, torque_nm=torque_nm)

@@ -43,8 +43,10 @@ from drivers import canopen
 from drivers.base import Clock
 from drivers.frames import BinaryFormat, encode_binary
 from drivers.iio_dac import millivolts_for_raw
-from gpcd.config import DEFAULT_CONFIG, Config
+from gpcd.config import DEFAULT_CONFIG, Config, Disturbance
 from gpcd.configreader import load_yaml
+from gpcd.runtime.loop import Loop, Waiter, sleep_then_spin
+from sim.disturbances import schedule
 from sim.plant import Plant
 
 FRAME = BinaryFormat(header=b"\x55\x53", frame_length=8, offset=2, type="int16le", scale=0.01,
@@ -68,32 +70,12 @@ TORQUE_CONSTANT_NM_PER_A = 0.05
 
 
 @dataclass(frozen=True)
-class Push:
-    """A torque pulse on the body: ``torque_nm`` [N m] from ``at_s`` for ``duration_s`` [s]."""
-
-    at_s: float
-    torque_nm: float
-    duration_s: float = 0.1
-
-    @classmethod
-    def parse(cls, text: str) -> Push:
-        """``"T:NM"`` or ``"T:NM:DURATION"``; raises ValueError."""
-        parts = text.split(":")
-        if len(parts) not in (2, 3):
-            raise ValueError(f"a push is AT_S:TORQUE_NM[:DURATION_S], not {text!r}")
-        values = [float(p) for p in parts]
-        if not all(math.isfinite(v) for v in values) or values[0] < 0 or (
-                len(values) == 3 and values[2] <= 0):
-            raise ValueError(f"a push needs a time >= 0 and a duration > 0, not {text!r}")
-        return cls(*values)
-
-
-@dataclass(frozen=True)
 class EmulatorOptions:
     """How the emulated rig behaves; angles in degrees, rates in Hz, probabilities per frame."""
 
     initial_tilt_deg: float = 3.0
-    pushes: tuple[Push, ...] = ()
+    disturbances: tuple[Disturbance, ...] = ()
+    """Torques on the body, as ``sim.disturbances`` entries (``impulse``: a push)."""
     hold_deg: float | None = None
     hold_stiffness_nm_per_rad: float = 20.0
     line_noise: float = 0.0
@@ -106,7 +88,9 @@ class EmulatorOptions:
 
 
 class Body:
-    """The plant, its hold, the pushes, and the stops: everything but the interfaces."""
+    """The plant, its hold, the torques of its disturbances (pushes), and the stops: everything
+    but the interfaces. Of ``sim.disturbances`` the body takes the torques C1 (``impulse``,
+    ``constant``), on the plant's time from the emulator's start."""
 
     def __init__(self, config: Config, options: EmulatorOptions) -> None:
         self.options = options
@@ -124,14 +108,12 @@ class Body:
         self.hand_nm = -self.plant.ml * self.plant.g * math.sin(self.hold_rad) \
             if options.hold_deg is not None else 0.0
         self.stop_rad = math.radians(STOP_DEG)
+        self.schedule = schedule(options.disturbances)
 
     def _external(self, t: float) -> float:
         p = self.plant
         c1 = self.hand_nm - self.spring * (p.theta1 - self.hold_rad) - self.damper * p.theta1_dot
-        for push in self.options.pushes:
-            if push.at_s <= t < push.at_s + push.duration_s:
-                c1 += push.torque_nm
-        return c1
+        return c1 + self.schedule.torque_at(t)
 
     def release(self) -> None:
         self.held = False
@@ -516,26 +498,27 @@ class Emulator:
                              f"{plant.theta2_dot:.6g},{plant.torque_nm:.6g},{int(body.held)}\n")
 
     def run(self, stop: Callable[[], bool], tick_s: float = 0.001,
-            sleep: Callable[[float], None] | None = None) -> None:
-        """Tick every ``tick_s`` [s] on absolute deadlines until ``stop()``; with a CAN drive,
-        also at once whenever a message arrives (a SYNC is answered when it comes)."""
-        sleep = sleep or time.sleep
-        tick_ns = round(tick_s * 1e9)
-        deadline = self.clock()
-        drive = self.can_drive
-        while not stop():
-            self.tick()
-            deadline += tick_ns
-            wait = deadline - self.clock()
-            if wait <= 0:
-                deadline = self.clock()  # late: skip the missed ticks
-            elif drive is None:
-                sleep(wait * 1e-9)
-            else:
-                while wait > 0:
-                    if drive.wait(wait * 1e-9):
-                        self.tick()
-                    wait = deadline - self.clock()
+            wait: Waiter | None = None) -> None:
+        """Tick every ``tick_s`` [s] on a :class:`gpcd.runtime.loop.Loop` of the emulator's
+        clock until ``stop()``. ``wait`` is the loop's wait (a :class:`VirtualClock`'s
+        ``sleep_until`` runs the emulator in lockstep); by default it sleeps, and with a CAN
+        drive it also ticks at once whenever a message arrives (a SYNC is answered when it
+        comes)."""
+        Loop(round(tick_s * 1e9), self.clock, wait or self._wait()).run(_Ticking(self, stop))
+
+    def _wait(self) -> Waiter:
+        """Sleep to the deadline (no spin: a late tick only holds the torque longer); with a
+        CAN drive, receive until it, ticking at each message."""
+        clock, drive = self.clock, self.can_drive
+        if drive is None:
+            return sleep_then_spin(clock, spin_ns=0)
+
+        def receive(deadline_ns: int) -> None:
+            while (remaining := deadline_ns - clock()) > 0:
+                if drive.wait(remaining * 1e-9):
+                    self.tick()
+
+        return receive
 
     def driver_options(self) -> dict[str, Any]:
         """The ``drivers`` section for the real drivers on this rig."""
@@ -558,3 +541,17 @@ class Emulator:
                 "pendulum;\n# a real rig keeps the default, manual: `gpcd arm` once a person "
                 "holds it upright.\n"
                 + yaml.safe_dump(data, sort_keys=False, default_flow_style=False))
+
+
+class _Ticking:
+    """The emulator as a :class:`gpcd.runtime.loop.Service`: a tick per cycle, until ``stop()``."""
+
+    def __init__(self, emulator: Emulator, stop: Callable[[], bool]) -> None:
+        self.emulator = emulator
+        self.stop = stop
+
+    def cycle(self, index: int, deadline_ns: int, wake_ns: int) -> None:
+        self.emulator.tick()
+
+    def slack(self, next_deadline_ns: int) -> bool:
+        return not self.stop()

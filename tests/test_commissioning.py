@@ -20,9 +20,9 @@ from drivertools import GPCD, close_rig, emulated_rig, wait_for_frames
 from drivers.base import DriverContext
 from drivers.registry import build_all
 from gpcd.cli import main as gpcd_main
-from gpcd.tools.jog import Recording, assess, run_jog
 from gpcd.config import Config, load
 from gpcd.runtime.clock import VirtualClock
+from gpcd.tools.jog import Recording, assess, run_jog
 from sim.emulator import Emulator, EmulatorOptions
 
 ROOT = Path(__file__).resolve().parent.parent

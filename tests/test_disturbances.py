@@ -12,7 +12,7 @@ from gpcd.config import Disturbance, parse
 from gpcd.configreader import ConfigError
 from gpcd.model import PlantParams
 from gpcd.runtime.clock import VirtualClock
-from sim.disturbances import schedule
+from sim.disturbances import parse_push, schedule
 
 
 def test_schedule_merges_and_accumulates_events() -> None:
@@ -89,3 +89,22 @@ def test_bad_disturbances_are_refused_by_dotted_name(text: str, key: str) -> Non
     with pytest.raises(ConfigError) as info:
         parse(text, "t.yaml")
     assert info.value.key == key
+
+
+def test_push_parsing() -> None:
+    """``gpcd emulate --push AT_S:TORQUE_NM[:DURATION_S]``: an impulse entry, 0.1 s by default."""
+    assert parse_push("8:0.5") == Disturbance("impulse", start_s=8.0, duration_s=0.1,
+                                              torque_nm=0.5)
+    assert parse_push("12:-0.3:0.05") == Disturbance("impulse", start_s=12.0, duration_s=0.05,
+                                                     torque_nm=-0.3)
+    for bad in ("8", "x:1", "-1:0.5", "1:0.5:0", "1:nan"):
+        with pytest.raises(ValueError):
+            parse_push(bad)
+
+
+def test_the_torque_in_force_at_a_time() -> None:
+    """A push holds over [start, start + duration); a load from its start on."""
+    s = schedule((parse_push("1:0.5:0.1"), Disturbance("constant", start_s=2.0, torque_nm=0.2)))
+    assert [s.torque_at(t) for t in (0.0, 0.999, 1.0, 1.05, 1.1, 1.5, 2.0, 9.0)] == \
+        [0.0, 0.0, 0.5, 0.5, 0.0, 0.0, 0.2, 0.2]
+    assert s.index(0) == -1 and s.index(round(2e9)) == len(s.times_ns) - 1

@@ -29,12 +29,13 @@ from drivertools import GPCD, close_rig, emulated_rig, wait_for_frames
 from drivers import canopen
 from drivers.base import DriverContext, Inclinometer, Sample
 from drivers.registry import Drivers, build
-from gpcd.config import Config, load, parse
+from gpcd.config import Config, Disturbance, load, parse
 from gpcd.gain import gain_for
 from gpcd.runtime.clock import VirtualClock
 from gpcd.runtime.cycle import Cycle, make_step
 from gpcd.runtime.telemetry import TelemetryRing
 from gpcd.safety import FAULT, RUNNING, Supervisor
+from sim.disturbances import parse_push
 from sim.emulator import (
     COUNTER_CEILING,
     COUNTS_PER_REV,
@@ -44,7 +45,6 @@ from sim.emulator import (
     CanDrive,
     Emulator,
     EmulatorOptions,
-    Push,
     source_mapping,
 )
 
@@ -52,6 +52,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 PERIOD_NS = 10_000_000
 TICK_NS = 1_000_000
+PUSH_AT_1_5_S = Disturbance("impulse", start_s=1.5, duration_s=0.1, torque_nm=0.5)
+"""A push (``sim.disturbances`` impulse) of 0.5 N m for 0.1 s at 1.5 s."""
 
 
 @dataclass
@@ -175,7 +177,7 @@ def test_the_body_resting_on_its_stop_spins_the_wheel_only_by_its_torque() -> No
 
 
 def test_holds_through_a_push_with_line_noise_and_a_wrapping_counter(tmp_path: Path) -> None:
-    options = EmulatorOptions(initial_tilt_deg=3.0, pushes=(Push(1.5, 0.5, 0.1),),
+    options = EmulatorOptions(initial_tilt_deg=3.0, disturbances=(PUSH_AT_1_5_S,),
                               line_noise=0.05, bad_checksums=0.05, seed=7)
     loop, _ = sysfs_loop(tmp_path, options)
     try:
@@ -255,7 +257,7 @@ drivers:
     config = parse(text, "<can>")
     clock = VirtualClock(10**9)
     drive_bus = can.Bus(interface="virtual", channel=channel)
-    options = EmulatorOptions(initial_tilt_deg=3.0, pushes=(Push(1.0, 0.4, 0.1),))
+    options = EmulatorOptions(initial_tilt_deg=3.0, disturbances=(parse_push("1.0:0.4:0.1"),))
     drive = CanDrive(drive_bus, 2, options, torque_constant_nm_per_a=0.05)
     emulator = Emulator(config, tmp_path, options, clock=clock, can_drive=drive)
     ctx = DriverContext(config, clock)
@@ -300,14 +302,6 @@ def test_can_bus_off_is_a_fault(can_loop: tuple[Loop, CanDrive, can.BusABC]) -> 
     loop.run(0.01)
     assert loop.supervisor.state == FAULT
     assert "bus-off" in (loop.supervisor.fault_reason or "")
-
-
-def test_push_parsing() -> None:
-    assert Push.parse("8:0.5") == Push(8.0, 0.5, 0.1)
-    assert Push.parse("12:-0.3:0.05") == Push(12.0, -0.3, 0.05)
-    for bad in ("8", "x:1", "-1:0.5", "1:0.5:0", "1:nan"):
-        with pytest.raises(ValueError):
-            Push.parse(bad)
 
 
 PUSH_AT_S = 3.5
@@ -574,3 +568,30 @@ def test_the_emulated_drive_obeys_an_independent_canopen_master() -> None:
         server.join()
         network.disconnect()
         drive_bus.shutdown()
+
+
+def test_run_ticks_on_the_loop_in_lockstep_with_a_virtual_clock(tmp_path: Path) -> None:
+    """``Emulator.run`` on :class:`gpcd.runtime.loop.Loop`: a tick per period on the virtual
+    clock, whose wait jumps to the deadline; the push (a ``sim.disturbances`` impulse) lands on
+    the body at its time, here on a body let go at once."""
+    clock = VirtualClock(10**9)
+    options = EmulatorOptions(initial_tilt_deg=0.0, disturbances=(parse_push("0.2:0.5:0.1"),))
+    emulator = Emulator(Config(), tmp_path / "rig", options, clock=clock)
+    emulator.open()
+    try:
+        emulator.body.release()
+        ticks: list[int] = []
+
+        def stop() -> bool:
+            ticks.append(clock())
+            return len(ticks) == 300
+
+        emulator.run(stop, tick_s=0.001, wait=clock.sleep_until)
+        assert ticks == [10**9 + k * TICK_NS for k in range(1, 301)]
+        plant = emulator.body.plant
+        assert plant.t == pytest.approx(0.3)
+        # Upright and still until the push at 0.2 s: then it tips towards +θ1.
+        assert plant.theta1 > 0.0 and plant.theta1_dot > 0.0
+        assert emulator.pty.frames == 1 + 150  # at the first tick, then at 500 Hz for 0.3 s
+    finally:
+        emulator.close()

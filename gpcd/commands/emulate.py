@@ -30,7 +30,8 @@ from gpcd.cli import (
 )
 
 if TYPE_CHECKING:
-    from sim.emulator import CanDrive, Emulator, EmulatorOptions, Push
+    from gpcd.config import Disturbance
+    from sim.emulator import CanDrive, Emulator, EmulatorOptions
 
 CAN_GROUP = "239.74.163.2"
 """python-can's default IPv4 group for ``udp_multicast`` (UdpMulticastBus.DEFAULT_GROUP_IPv4)."""
@@ -50,11 +51,11 @@ def _probability(text: str) -> float:
     return value
 
 
-def _push(text: str) -> Push:
-    from sim.emulator import Push
+def _push(text: str) -> Disturbance:
+    from sim.disturbances import parse_push
 
     try:
-        return Push.parse(text)
+        return parse_push(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 
@@ -151,7 +152,7 @@ def main(args: argparse.Namespace) -> int:
 
     config = config_of(args)
     source = source_mapping(args.config)
-    options = EmulatorOptions(initial_tilt_deg=args.initial_tilt_deg, pushes=tuple(args.push),
+    options = EmulatorOptions(initial_tilt_deg=args.initial_tilt_deg, disturbances=tuple(args.push),
                               hold_deg=args.hold_deg, line_noise=args.line_noise,
                               bad_checksums=args.bad_checksums, motor_sign=args.motor_sign,
                               encoder_sign=args.encoder_sign, seed=args.seed,
