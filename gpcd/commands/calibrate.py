@@ -12,16 +12,8 @@ import argparse
 import numpy as np
 
 from gpcd.cli import EXIT_OK, UsageError, add_common, config_of, positive_float, print_json
-from gpcd.gain import gain_for
-from gpcd.safety import RUNNING
-from gpcd.tools import simulate
-from gpcd.tools.calibrate import (
-    CalibrationError,
-    estimate_bias,
-    read_telemetry,
-    simulated_drift_per_degree,
-    steady_rows,
-)
+from gpcd.configreader import ConfigError
+from gpcd.tools.calibrate import CalibrationError, calibrate
 
 MAX_DURATION_S = 3600.0
 """The longest simulated calibration run [s]: its rows are kept, about 40 MB an hour at 100 Hz."""
@@ -46,37 +38,21 @@ def main(args: argparse.Namespace) -> int:
         raise UsageError("gpcd calibrate: --settle must be >= 0")
     if args.duration > MAX_DURATION_S:
         raise UsageError(f"gpcd calibrate: --duration is at most {MAX_DURATION_S:g} s")
-    gain = gain_for(config)
     try:
-        if args.run is None:
-            try:
-                run = simulate.run(config, args.duration)
-            except ValueError as exc:
-                raise UsageError(f"{config.source}: {exc}") from None
-            if run.summary.fault is not None:
-                raise CalibrationError(f"the simulated run faulted: {run.summary.fault}")
-            columns = dict(run.columns)
-            columns["running"] = run.columns["state"] == RUNNING
-        else:
-            columns = read_telemetry(args.run)
-        mask = steady_rows(columns, args.settle)
-        options = config.drivers.inclinometer.options
-        # A model-based estimate does not follow a biased reading: use the whole loop's ratio.
-        drift = (simulated_drift_per_degree(config) if config.estimator.kind == "kalman"
-                 else None)
-        cal = estimate_bias(gain, config.plant, columns["t"][mask], columns["theta2"][mask],
-                            columns["u"][mask], current_offset_deg=float(options.get(
-                                "offset_deg", 0.0)), sign=int(options.get("sign", 1)),
-                            drift_rad_s_per_deg=drift)
+        cal = calibrate(config, args.run, args.settle, args.duration)
     except CalibrationError as exc:
         raise UsageError(f"gpcd calibrate: {exc}") from None
+    except ConfigError:
+        raise  # names its file and key already
+    except ValueError as exc:  # the numerics refused the simulated config
+        raise UsageError(f"{config.source}: {exc}") from None
     if args.json:
         print_json(cal.to_json())
         return EXIT_OK
     lo, hi = cal.window_s
     print(f"wheel drift      {cal.wheel_speed_rad_s:+.2f} rad/s over {lo:.2f}-{hi:.2f} s "
           f"({cal.rows} rows), mean torque {cal.mean_torque_nm:+.4f} N m")
-    source = "the simulated loop" if drift is not None else "the gain's -K0/K2"
+    source = "the simulated loop" if config.estimator.kind == "kalman" else "the gain's -K0/K2"
     print(f"drift per degree {cal.drift_rad_s_per_deg:+.2f} rad/s per degree of bias ({source})")
     print(f"bias             {cal.bias_deg:+.4f} deg")
     print(f"proposed         drivers.inclinometer.offset_deg: {cal.offset_deg:.4f}")

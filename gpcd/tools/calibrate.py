@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from gpcd.config import Config, DriversConfig
+from gpcd.gain import gain_for
 from gpcd.gpc import Gain
 from gpcd.model import PlantParams
 from gpcd.tools.runs import read_run
@@ -133,3 +134,30 @@ def read_telemetry(path: str | Path) -> dict[str, np.ndarray]:
     t [s], theta2 [rad], u [N m] and whether the controller was running (from ``state``)."""
     c = read_run(path, ("state", "t", "theta2", "u"))
     return {"t": c["t"], "theta2": c["theta2"], "u": c["u"], "running": c["state"] == "running"}
+
+
+def calibrate(config: Config, run: str | Path | None, settle_s: float,
+              duration_s: float) -> Calibration:
+    """``gpcd calibrate``: the bias of the run at ``run`` (a telemetry CSV), or of ``config``
+    simulated for ``duration_s`` [s] when None, from ``settle_s`` [s] after engaging on; the
+    offset proposed in the configured inclinometer's convention. A ``kalman`` estimate does not
+    follow a biased reading: its drift ratio is the whole loop's
+    (:func:`simulated_drift_per_degree`)."""
+    from gpcd.safety import RUNNING
+    from gpcd.tools import simulate
+
+    if run is None:
+        sim = simulate.run(config, duration_s)
+        if sim.summary.fault is not None:
+            raise CalibrationError(f"the simulated run faulted: {sim.summary.fault}")
+        columns = dict(sim.columns)
+        columns["running"] = sim.columns["state"] == RUNNING
+    else:
+        columns = read_telemetry(run)
+    mask = steady_rows(columns, settle_s)
+    options = config.drivers.inclinometer.options
+    drift = simulated_drift_per_degree(config) if config.estimator.kind == "kalman" else None
+    return estimate_bias(gain_for(config), config.plant, columns["t"][mask],
+                         columns["theta2"][mask], columns["u"][mask],
+                         current_offset_deg=float(options.get("offset_deg", 0.0)),
+                         sign=int(options.get("sign", 1)), drift_rad_s_per_deg=drift)
