@@ -27,10 +27,12 @@ import math
 import os
 import random
 import shutil
+import tempfile
 import time
 import tty
 from collections import deque
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -555,3 +557,55 @@ class _Ticking:
 
     def slack(self, next_deadline_ns: int) -> bool:
         return not self.stop()
+
+
+class RigError(RuntimeError):
+    """The emulated rig cannot be laid out: its bus, its folders or its truth file."""
+
+
+CAN_GROUP = "239.74.163.2"
+"""python-can's default IPv4 group for ``udp_multicast`` (UdpMulticastBus.DEFAULT_GROUP_IPv4)."""
+CAN_PORT = 43113
+"""python-can's default ``udp_multicast`` port."""
+
+
+def udp_multicast_drive(options: EmulatorOptions, node_id: int, channel: str = CAN_GROUP,
+                        port: int = CAN_PORT, *, tpdo_type: int = SYNCHRONOUS,
+                        rpdo_type: int = SYNCHRONOUS) -> CanDrive:
+    """A :class:`CanDrive` on python-can's ``udp_multicast`` bus, for the drivers of another
+    process (samples taken back to the SYNC's arrival); :class:`RigError` if the bus will not
+    open."""
+    try:
+        bus = can.Bus(interface="udp_multicast", channel=channel, port=port)
+    except (can.CanError, OSError, ValueError) as exc:
+        hint = " (pip install 'gpcd[can]')" if "msgpack" in str(exc) else ""
+        raise RigError(f"cannot open the udp_multicast bus {channel}:{port}: {exc}{hint}"
+                       ) from None
+    return CanDrive(bus, node_id, options, tpdo_type=tpdo_type, rpdo_type=rpdo_type,
+                    sample_at_arrival=True,
+                    bus_options={"interface": "udp_multicast", "channel": channel, "port": port})
+
+
+@contextmanager
+def open_rig(config: Config, options: EmulatorOptions, *, folder: Path | None = None,
+                 can_drive: CanDrive | None = None, truth: Path | None = None
+                 ) -> Iterator[Emulator]:
+    """An opened :class:`Emulator` on the monotonic clock (``gpcd emulate``), and on the way
+    out everything it holds closed: the emulator, the drive's bus, the ``truth`` CSV (written
+    line-buffered, so a reader sees the plant within a row), and a temporary folder made when
+    ``folder`` is None. :class:`RigError` when the rig cannot be laid out."""
+    with ExitStack() as stack:
+        if can_drive is not None:
+            stack.callback(can_drive.bus.shutdown)
+        if folder is None:
+            folder = Path(stack.enter_context(tempfile.TemporaryDirectory(
+                prefix="gpcd-emulate-"))) / "rig"
+        try:
+            out = stack.enter_context(open(truth, "w", encoding="utf-8", buffering=1)) \
+                if truth is not None else None
+            emulator = Emulator(config, folder, options, truth=out, can_drive=can_drive)
+            emulator.open()
+        except OSError as exc:
+            raise RigError(f"cannot lay out the rig: {exc}") from None
+        stack.callback(emulator.close)
+        yield emulator

@@ -595,3 +595,21 @@ def test_run_ticks_on_the_loop_in_lockstep_with_a_virtual_clock(tmp_path: Path) 
         assert emulator.pty.frames == 1 + 150  # at the first tick, then at 500 Hz for 0.3 s
     finally:
         emulator.close()
+
+
+def test_open_rig_lays_out_and_takes_down_everything(tmp_path: Path) -> None:
+    """``gpcd emulate``'s rig: a temporary folder, the truth CSV and the emulator, all closed
+    and removed on the way out; a rig that cannot be laid out is a RigError."""
+    from sim.emulator import RigError, open_rig
+
+    truth = tmp_path / "truth.csv"
+    with open_rig(Config(), EmulatorOptions(), truth=truth) as emulator:
+        assert emulator.rig is not None and emulator.rig.counter_path.exists()
+        assert truth.read_text().startswith("t,theta1,")
+        folder = emulator.folder
+        emulator.tick()
+    assert not folder.exists() and not folder.parent.exists()
+    assert emulator.pty.master == -1 and emulator.rig.count_fd == -1
+    with pytest.raises(RigError, match="cannot lay out the rig"):
+        with open_rig(Config(), EmulatorOptions(), truth=tmp_path / "no" / "truth.csv"):
+            pass

@@ -13,7 +13,6 @@ import argparse
 import os
 import signal
 import sys
-import tempfile
 import time
 from pathlib import Path
 from types import FrameType
@@ -31,12 +30,13 @@ from gpcd.cli import (
 
 if TYPE_CHECKING:
     from gpcd.config import Disturbance
-    from sim.emulator import CanDrive, Emulator, EmulatorOptions
+    from sim.emulator import Emulator
 
 CAN_GROUP = "239.74.163.2"
-"""python-can's default IPv4 group for ``udp_multicast`` (UdpMulticastBus.DEFAULT_GROUP_IPv4)."""
+"""python-can's default IPv4 group for ``udp_multicast`` (sim.emulator.CAN_GROUP, not imported
+so that ``--help`` does not load python-can)."""
 CAN_PORT = 43113
-"""python-can's default ``udp_multicast`` port."""
+"""python-can's default ``udp_multicast`` port (sim.emulator.CAN_PORT)."""
 TRANSMISSION = {"sync": 1, "async": 255}
 """The PDO transmission types (CiA 301) of ``--tpdo`` and ``--rpdo``: at SYNC, on the event."""
 
@@ -129,46 +129,38 @@ def _check(args: argparse.Namespace) -> None:
             raise UsageError(f"emulate: {flag} {path}: no folder {Path(path).parent}")
 
 
-def _can_drive(args: argparse.Namespace, options: EmulatorOptions) -> CanDrive:
-    import can
-
-    from sim.emulator import CanDrive
-
-    try:
-        bus = can.Bus(interface="udp_multicast", channel=args.can_channel, port=args.can_port)
-    except (can.CanError, OSError, ValueError) as exc:
-        hint = " (pip install 'gpcd[can]')" if "msgpack" in str(exc) else ""
-        raise RuntimeFailure(f"emulate: cannot open the udp_multicast bus "
-                             f"{args.can_channel}:{args.can_port}: {exc}{hint}") from None
-    return CanDrive(bus, args.node_id, options, tpdo_type=TRANSMISSION[args.tpdo],
-                    rpdo_type=TRANSMISSION[args.rpdo], sample_at_arrival=True,
-                    bus_options={"interface": "udp_multicast", "channel": args.can_channel,
-                                 "port": args.can_port})
-
-
 def main(args: argparse.Namespace) -> int:
     _check(args)
-    from sim.emulator import Emulator, EmulatorOptions, source_mapping
+    from sim.emulator import (
+        EmulatorOptions,
+        RigError,
+        open_rig,
+        source_mapping,
+        udp_multicast_drive,
+    )
 
     config = config_of(args)
     source = source_mapping(args.config)
-    options = EmulatorOptions(initial_tilt_deg=args.initial_tilt_deg, disturbances=tuple(args.push),
-                              hold_deg=args.hold_deg, line_noise=args.line_noise,
-                              bad_checksums=args.bad_checksums, motor_sign=args.motor_sign,
-                              encoder_sign=args.encoder_sign, seed=args.seed,
-                              inertia_error=args.inertia_error)
-    drive = _can_drive(args, options) if args.can else None
-    folder = Path(args.dir) if args.dir else Path(tempfile.mkdtemp(prefix="gpcd-emulate-")) / "rig"
-    truth = None
+    options = EmulatorOptions(initial_tilt_deg=args.initial_tilt_deg,
+                              disturbances=tuple(args.push), hold_deg=args.hold_deg,
+                              line_noise=args.line_noise, bad_checksums=args.bad_checksums,
+                              motor_sign=args.motor_sign, encoder_sign=args.encoder_sign,
+                              seed=args.seed, inertia_error=args.inertia_error)
     try:
-        # Line-buffered: a reader of the file sees the plant within one row (10 ms).
-        truth = open(args.truth, "w", encoding="utf-8", buffering=1) if args.truth else None
-        emulator = Emulator(config, folder, options, truth=truth, can_drive=drive)
-        emulator.open()
-    except OSError as exc:
-        if drive is not None:
-            drive.bus.shutdown()
-        raise RuntimeFailure(f"emulate: cannot lay out the rig: {exc}") from None
+        drive = udp_multicast_drive(options, args.node_id, args.can_channel, args.can_port,
+                                    tpdo_type=TRANSMISSION[args.tpdo],
+                                    rpdo_type=TRANSMISSION[args.rpdo]) if args.can else None
+        with open_rig(config, options, folder=Path(args.dir) if args.dir else None,
+                          can_drive=drive, truth=Path(args.truth) if args.truth else None
+                          ) as emulator:
+            _serve(args, emulator, emulator.rig_config(source))
+    except RigError as exc:
+        raise RuntimeFailure(f"emulate: {exc}") from None
+    return EXIT_OK
+
+
+def _serve(args: argparse.Namespace, emulator: Emulator, text: str) -> None:
+    """Publish the rig config ``text``, then run the emulator until a signal or --duration."""
     stopping = False
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -177,37 +169,23 @@ def main(args: argparse.Namespace) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    try:
-        text = emulator.rig_config(source)
-        if args.write_config:
-            # Written whole then renamed, so a reader polling for it never sees half.
-            tmp = f"{args.write_config}.tmp{os.getpid()}"
-            Path(tmp).write_text(text, encoding="utf-8")
-            os.replace(tmp, args.write_config)
-        if args.json:
-            print_json(_summary(args, emulator, None if args.write_config else text))
-        elif args.write_config:
-            where = f"rig at {folder}, " if emulator.rig is not None else \
-                f"CAN drive {args.node_id} on udp_multicast {args.can_channel}:{args.can_port}, "
-            print(f"gpcd emulate: {where}inclinometer on {emulator.pty.port}, "
-                  f"config in {args.write_config}")
-        else:
-            sys.stdout.write(text)
-        sys.stdout.flush()
-        end = None if args.duration is None else time.monotonic() + args.duration
-        emulator.run(lambda: stopping or (end is not None and time.monotonic() >= end))
-    finally:
-        emulator.close()
-        if drive is not None:
-            drive.bus.shutdown()
-        if truth is not None:
-            truth.close()
-        if not args.dir:
-            try:
-                folder.parent.rmdir()
-            except OSError:
-                pass
-    return EXIT_OK
+    if args.write_config:
+        # Written whole then renamed, so a reader polling for it never sees half.
+        tmp = f"{args.write_config}.tmp{os.getpid()}"
+        Path(tmp).write_text(text, encoding="utf-8")
+        os.replace(tmp, args.write_config)
+    if args.json:
+        print_json(_summary(args, emulator, None if args.write_config else text))
+    elif args.write_config:
+        where = f"rig at {emulator.folder}, " if emulator.rig is not None else \
+            f"CAN drive {args.node_id} on udp_multicast {args.can_channel}:{args.can_port}, "
+        print(f"gpcd emulate: {where}inclinometer on {emulator.pty.port}, "
+              f"config in {args.write_config}")
+    else:
+        sys.stdout.write(text)
+    sys.stdout.flush()
+    end = None if args.duration is None else time.monotonic() + args.duration
+    emulator.run(lambda: stopping or (end is not None and time.monotonic() >= end))
 
 
 def _summary(args: argparse.Namespace, emulator: Emulator, text: str | None) -> dict[str, Any]:
