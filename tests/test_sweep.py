@@ -333,3 +333,11 @@ def test_an_axis_has_a_bounded_number_of_values() -> None:
         parse_axis("lambda=1:2:100000000000")  # not a 745 GiB allocation
     with pytest.raises(SweepError, match="at most 10000 values"):
         parse_axis("lambda=" + ",".join(["40"] * 10_001))
+
+
+def test_dask_executor_is_the_local_pool_without_an_address() -> None:
+    """No --dask: None, which run_sweep takes for its local process pool."""
+    from gpcd.tools.sweep import dask_executor
+
+    with dask_executor(None) as executor:
+        assert executor is None

@@ -7,6 +7,7 @@ import argparse
 import signal
 import sys
 import time
+from contextlib import ExitStack
 from importlib import resources
 from pathlib import Path
 from types import FrameType
@@ -55,6 +56,11 @@ def _progress(start: float) -> object:
 
 
 def main(args: argparse.Namespace) -> int:
+    with ExitStack() as stack:  # the Dask client, closed once the sweep is over
+        return _main(args, stack)
+
+
+def _main(args: argparse.Namespace, stack: ExitStack) -> int:
     config = config_of(args)  # checked here, so a bad file is one line before any worker starts
     if args.config is None:
         text = resources.files("gpcd.configs").joinpath(DEFAULT_CONFIG).read_text("utf-8")
@@ -67,19 +73,10 @@ def main(args: argparse.Namespace) -> int:
     except sweep.SweepError as exc:
         raise UsageError(f"gpcd sweep: {exc}") from None
     progress = None if args.quiet else _progress(time.perf_counter())
-    client = None
-    executor = None
-    if args.dask:
-        try:
-            from distributed import Client
-        except ImportError:
-            raise RuntimeFailure("gpcd sweep --dask needs dask: pip install 'dask[distributed]'"
-                                 ) from None
-        try:
-            client = Client(args.dask, timeout=10)
-        except OSError as exc:
-            raise RuntimeFailure(f"gpcd sweep: no Dask scheduler at {args.dask}: {exc}") from None
-        executor = client.get_executor()
+    try:
+        executor = stack.enter_context(sweep.dask_executor(args.dask))
+    except sweep.SweepUnavailable as exc:
+        raise RuntimeFailure(str(exc)) from None
     # The outputs are checked before the sweep runs, not found wrong after it.
     for option, path in (("--out", args.out), ("--png", args.png)):
         if path is not None and not Path(path).resolve().parent.is_dir():
@@ -111,8 +108,6 @@ def main(args: argparse.Namespace) -> int:
         return 128 + (terminated[0] if terminated else signal.SIGINT)
     finally:
         signal.signal(signal.SIGTERM, previous)
-        if client is not None:
-            client.close()
     if args.out:
         result.write_csv(args.out)
     if args.png:

@@ -15,8 +15,9 @@ import ctypes
 import math
 import os
 import signal
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
@@ -305,6 +306,32 @@ class SweepInterrupted(Exception):
         super().__init__(f"interrupted after {len(result.points)} of {total} points")
         self.result = result
         self.total = total
+
+
+class SweepUnavailable(RuntimeError):
+    """The executor asked for cannot be had: dask is not installed, or no scheduler answers."""
+
+
+@contextmanager
+def dask_executor(address: str | None) -> Iterator[Executor | None]:
+    """An executor on the Dask distributed scheduler at ``address`` for :func:`run_sweep`, its
+    client closed on the way out; None (the local process pool) when ``address`` is None."""
+    if address is None:
+        yield None
+        return
+    try:
+        from distributed import Client
+    except ImportError:
+        raise SweepUnavailable("gpcd sweep --dask needs dask: pip install 'dask[distributed]'"
+                               ) from None
+    try:
+        client = Client(address, timeout=10)
+    except OSError as exc:
+        raise SweepUnavailable(f"gpcd sweep: no Dask scheduler at {address}: {exc}") from None
+    try:
+        yield client.get_executor()
+    finally:
+        client.close()
 
 
 def static_bound_deg(config: Config) -> float:
