@@ -30,9 +30,15 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def jog_in_process(tmp_path: Path, motor_sign: int, encoder_sign: int,
                    stiffness: float = 20.0) -> tuple[Recording, Emulator]:
+    return jog_on_emulator(tmp_path, EmulatorOptions(
+        hold_deg=0.0, motor_sign=motor_sign, encoder_sign=encoder_sign,
+        hold_stiffness_nm_per_rad=stiffness))
+
+
+def jog_on_emulator(tmp_path: Path, options: EmulatorOptions) -> tuple[Recording, Emulator]:
+    """The jog's loop in lockstep with the emulator on a virtual clock: its wait ticks the
+    emulator every 1 ms up to the deadline."""
     clock = VirtualClock(10**9)
-    options = EmulatorOptions(hold_deg=0.0, motor_sign=motor_sign, encoder_sign=encoder_sign,
-                              hold_stiffness_nm_per_rad=stiffness)
     emulator, _, drivers = emulated_rig(tmp_path / "rig", options, clock)
 
     def wait_until(deadline_ns: int) -> None:
@@ -189,20 +195,7 @@ def test_jog_on_the_unheld_sim_refuses_sign_advice(capsys: pytest.CaptureFixture
 
 def test_jog_on_the_unheld_emulator_refuses_sign_advice(tmp_path: Path) -> None:
     # No --hold-deg: the hand lets go as soon as the torque leaves zero, and the body falls.
-    clock = VirtualClock(10**9)
-    emulator, _, drivers = emulated_rig(tmp_path / "rig", EmulatorOptions(), clock)
-
-    def wait_until(deadline_ns: int) -> None:
-        while clock() < deadline_ns:
-            clock.advance(1_000_000)
-            emulator.tick()
-        wait_for_frames(drivers)
-
-    try:
-        rec = run_jog(drivers, clock, wait_until,
-                      torque_nm=0.05, pulse_s=0.2, period_s=0.01, max_wheel_speed_rad_s=1500)
-    finally:
-        close_rig(emulator, drivers)
+    rec, _ = jog_on_emulator(tmp_path, EmulatorOptions())
     plant = Config().plant
     verdict = assess(rec, plant.i2, plant.inertia)
     assert not verdict.held and not verdict.ok

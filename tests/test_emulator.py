@@ -35,6 +35,7 @@ from gpcd.runtime.clock import VirtualClock
 from gpcd.runtime.cycle import Cycle, make_step
 from gpcd.runtime.telemetry import TelemetryRing
 from gpcd.safety import FAULT, RUNNING, Supervisor
+from gpcd.tools.runs import read_run
 from sim.disturbances import parse_push
 from sim.emulator import (
     COUNTER_CEILING,
@@ -373,12 +374,10 @@ def test_daemon_holds_the_emulated_pendulum_across_processes(tmp_path: Path) -> 
         assert max(after_push) > 1.0  # the push moved it
         assert max(last_second) < 0.5  # and the daemon brought it back upright
         assert abs(rows[-1][2]) < 0.1
-        header, *records = telemetry.read_text().splitlines()
-        columns = header.split(",")
-        last = dict(zip(columns, records[-1].split(",")))
-        assert last["state"] == "stopping" and float(last["u"]) == 0.0
-        assert int(float(last["bad_bytes"])) > 0  # the line noise was seen and skipped
-        assert not any(dict(zip(columns, r.split(",")))["state"] == "fault" for r in records)
+        recorded = read_run(telemetry, ("state", "u", "bad_bytes"))
+        assert recorded["state"][-1] == "stopping" and recorded["u"][-1] == 0.0
+        assert int(recorded["bad_bytes"][-1]) > 0  # the line noise was seen and skipped
+        assert "fault" not in set(recorded["state"])
     finally:
         for proc in procs:
             if proc.poll() is None:
@@ -496,12 +495,11 @@ def test_daemon_holds_the_emulated_can_drive_across_processes(tmp_path: Path) ->
         last_second = [abs(math.degrees(r[1])) for r in rows if r[0] > end - 1.0]
         assert max(after_push) > 1.0
         assert max(last_second) < 0.5
-        header, *records = telemetry.read_text().splitlines()
-        columns = header.split(",")
-        parsed = [dict(zip(columns, r.split(","))) for r in records]
-        assert parsed[-1]["state"] == "stopping" and float(parsed[-1]["u"]) == 0.0
-        assert not any(r["state"] == "fault" for r in parsed)
-        running = [abs(float(r["theta2_dot"])) for r in parsed if r["state"] == "running"]
+        recorded = read_run(telemetry, ("state", "u", "theta2_dot"))
+        assert recorded["state"][-1] == "stopping" and recorded["u"][-1] == 0.0
+        assert "fault" not in set(recorded["state"])
+        running = [abs(float(w)) for w, state in zip(recorded["theta2_dot"], recorded["state"])
+                   if state == "running"]
         # No rate spike from a mis-stamped TPDO (item 1): the estimate's peak is the wheel's.
         true_peak = max(abs(r[4]) for r in rows)
         assert max(running) < 1.25 * true_peak + 10.0, (max(running), true_peak)
