@@ -264,3 +264,28 @@ def test_probe_into_a_closed_pipe_ends_quietly() -> None:
     assert first.startswith("t ") and "theta1" in first
     assert status == 0 and proc.stderr.read() == ""
     assert time.monotonic() - started < 5.0  # at the next line, not after --duration
+
+
+def test_probe_runs_on_the_loop_and_reports_until_its_reader_goes(monkeypatch: pytest.MonkeyPatch
+                                                                  ) -> None:
+    """gpcd.tools.probe on the packaged sim: reports every 0.2 s; an exception of the report
+    (a closed pipe) ends the probe with the drivers closed, the motor never written."""
+    from drivers.none import NullMotor
+    from gpcd.tools.probe import probe
+
+    written: list[float] = []
+    monkeypatch.setattr(NullMotor, "write", lambda self, torque_nm: written.append(torque_nm))
+    reports: list[float] = []
+
+    def report(t_s: float, stats: object, drivers: object) -> None:
+        reports.append(t_s)
+        if len(reports) == 3:
+            raise BrokenPipeError
+
+    with pytest.raises(BrokenPipeError):
+        probe(Config(), 5.0, report)
+    assert reports[0] < 0.05 and reports[2] == pytest.approx(0.4, abs=0.05)
+    stats = probe(Config(), 0.3)
+    assert stats["inclinometer"].samples >= 25 and stats["encoder"].samples >= 25
+    assert stats["inclinometer"].fault is None
+    assert set(written) <= {0.0}  # only the stand-in motor's zeros
