@@ -47,6 +47,7 @@ from drivers.frames import BinaryFormat, encode_binary
 from drivers.iio_dac import millivolts_for_raw
 from gpcd.config import DEFAULT_CONFIG, Config, Disturbance
 from gpcd.configreader import load_yaml
+from gpcd.runtime.clock import VirtualClock
 from gpcd.runtime.loop import Loop, Waiter, sleep_then_spin
 from sim.disturbances import schedule
 from sim.plant import Plant
@@ -507,6 +508,25 @@ class Emulator:
         drive it also ticks at once whenever a message arrives (a SYNC is answered when it
         comes)."""
         Loop(round(tick_s * 1e9), self.clock, wait or self._wait()).run(_Ticking(self, stop))
+
+    def lockstep(self, tick_s: float = 0.001, then: Callable[[], None] | None = None) -> Waiter:
+        """The wait of a loop that shares the emulator's :class:`VirtualClock` in its process
+        (a controller, ``gpcd jog``): the clock advances a tick at a time to the deadline, the
+        emulator ticking at each, then ``then`` runs (the tests let the pty hand over its
+        frames there)."""
+        clock = self.clock
+        if not isinstance(clock, VirtualClock):
+            raise TypeError("lockstep needs the emulator on a VirtualClock")
+        tick_ns = round(tick_s * 1e9)
+
+        def wait(deadline_ns: int) -> None:
+            while clock() < deadline_ns:
+                clock.advance(tick_ns)
+                self.tick()
+            if then is not None:
+                then()
+
+        return wait
 
     def _wait(self) -> Waiter:
         """Sleep to the deadline (no spin: a late tick only holds the torque longer); with a

@@ -40,15 +40,9 @@ def jog_on_emulator(tmp_path: Path, options: EmulatorOptions) -> tuple[Recording
     emulator every 1 ms up to the deadline."""
     clock = VirtualClock(10**9)
     emulator, _, drivers = emulated_rig(tmp_path / "rig", options, clock)
-
-    def wait_until(deadline_ns: int) -> None:
-        while clock() < deadline_ns:
-            clock.advance(1_000_000)
-            emulator.tick()
-        wait_for_frames(drivers)
-
+    wait = emulator.lockstep(0.001, then=lambda: wait_for_frames(drivers))
     try:
-        rec = run_jog(drivers, clock, wait_until,
+        rec = run_jog(drivers, clock, wait,
                       torque_nm=0.05, pulse_s=0.2, period_s=0.01, max_wheel_speed_rad_s=1500)
     finally:
         close_rig(emulator, drivers)

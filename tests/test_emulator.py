@@ -31,6 +31,7 @@ from drivers.base import DriverContext, Inclinometer, Sample
 from drivers.registry import Drivers, build
 from gpcd.config import Config, Disturbance, load, parse
 from gpcd.gain import gain_for
+from gpcd.runtime import loop as runtime_loop
 from gpcd.runtime.clock import VirtualClock
 from gpcd.runtime.cycle import Cycle, make_step
 from gpcd.runtime.telemetry import TelemetryRing
@@ -78,16 +79,32 @@ class Loop:
         self.step.reset(clock())
 
     def run(self, seconds: float, run: Run | None = None) -> None:
-        for _ in range(round(seconds * 1e9 / PERIOD_NS)):
-            for _ in range(PERIOD_NS // TICK_NS):
-                self.clock.advance(TICK_NS)
-                self.emulator.tick()
-            wait_for_frames(self.drivers)
-            self.cycle.control(self.clock())
-            if run is not None:
-                run.tilt_deg.append(math.degrees(self.emulator.body.plant.theta1))
-                if self.emulator.rig is not None:
-                    run.raw_counts.append(int(self.emulator.rig.counter_path.read_text()))
+        """``seconds`` of control cycles on :class:`gpcd.runtime.loop.Loop`, in lockstep: the
+        loop's wait ticks the emulator every TICK_NS up to each deadline."""
+        wait = self.emulator.lockstep(TICK_NS * 1e-9, then=lambda: wait_for_frames(self.drivers))
+        runtime_loop.Loop(PERIOD_NS, self.clock, wait).run(
+            _Controlled(self, round(seconds * 1e9 / PERIOD_NS), run))
+
+
+@dataclass
+class _Controlled:
+    """``cycles`` control cycles of ``loop``, recording the body's tilt and the raw count."""
+
+    loop: Loop
+    cycles: int
+    record: Run | None
+
+    def cycle(self, index: int, deadline_ns: int, wake_ns: int) -> None:
+        loop, run = self.loop, self.record
+        loop.cycle.control(wake_ns)
+        if run is not None:
+            run.tilt_deg.append(math.degrees(loop.emulator.body.plant.theta1))
+            if loop.emulator.rig is not None:
+                run.raw_counts.append(int(loop.emulator.rig.counter_path.read_text()))
+
+    def slack(self, next_deadline_ns: int) -> bool:
+        self.cycles -= 1
+        return self.cycles > 0
 
 
 def sysfs_loop(tmp_path: Path, options: EmulatorOptions) -> tuple[Loop, Config]:
