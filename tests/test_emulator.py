@@ -338,6 +338,18 @@ def wait_for(predicate: Callable[[], bool], what: str, procs: list[subprocess.Po
         time.sleep(0.05)
 
 
+def assert_held_through_the_push(rows: list[list[float]]) -> None:
+    """The emulator's truth rows of a daemon's run: engaged before the push at PUSH_AT_S, moved
+    by it, upright again in the last second."""
+    released = next(r[0] for r in rows if r[6] == 0)
+    assert released < PUSH_AT_S, "the daemon never engaged before the push"
+    after_push = [abs(math.degrees(r[1])) for r in rows if PUSH_AT_S <= r[0] < PUSH_AT_S + 1]
+    end = rows[-1][0]
+    last_second = [abs(math.degrees(r[1])) for r in rows if r[0] > end - 1.0]
+    assert max(after_push) > 1.0  # the push moved it
+    assert max(last_second) < 0.5  # and the daemon brought it back upright
+
+
 def truth_rows(path: Path) -> list[list[float]]:
     lines = path.read_text().splitlines()[1:]
     return [[float(x) for x in line.split(",")] for line in lines if line.count(",") == 6]
@@ -383,13 +395,7 @@ def test_daemon_holds_the_emulated_pendulum_across_processes(tmp_path: Path) -> 
         assert int(dac.read_text().split()[0]) == 2048  # (2048 − 2048) × scale = 0 V
         time.sleep(0.1)
         assert truth_rows(truth)[-1][5] == 0.0  # the emulated wheel feels no torque
-        released = next(r[0] for r in rows if r[6] == 0)
-        assert released < PUSH_AT_S, "the daemon never engaged before the push"
-        after_push = [abs(math.degrees(r[1])) for r in rows if PUSH_AT_S <= r[0] < PUSH_AT_S + 1]
-        end = rows[-1][0]
-        last_second = [abs(math.degrees(r[1])) for r in rows if r[0] > end - 1.0]
-        assert max(after_push) > 1.0  # the push moved it
-        assert max(last_second) < 0.5  # and the daemon brought it back upright
+        assert_held_through_the_push(rows)
         assert abs(rows[-1][2]) < 0.1
         recorded = read_run(telemetry, ("state", "u", "bad_bytes"))
         assert recorded["state"][-1] == "stopping" and recorded["u"][-1] == 0.0
@@ -505,13 +511,7 @@ def test_daemon_holds_the_emulated_can_drive_across_processes(tmp_path: Path) ->
         assert daemon.returncode == 0, err
         time.sleep(0.2)
         assert truth_rows(truth)[-1][5] == 0.0  # the zero and its SYNC reached the drive
-        released = next(r[0] for r in rows if r[6] == 0)
-        assert released < PUSH_AT_S, "the daemon never engaged before the push"
-        after_push = [abs(math.degrees(r[1])) for r in rows if PUSH_AT_S <= r[0] < PUSH_AT_S + 1]
-        end = rows[-1][0]
-        last_second = [abs(math.degrees(r[1])) for r in rows if r[0] > end - 1.0]
-        assert max(after_push) > 1.0
-        assert max(last_second) < 0.5
+        assert_held_through_the_push(rows)
         recorded = read_run(telemetry, ("state", "u", "theta2_dot"))
         assert recorded["state"][-1] == "stopping" and recorded["u"][-1] == 0.0
         assert "fault" not in set(recorded["state"])
