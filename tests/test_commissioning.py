@@ -20,9 +20,9 @@ from drivertools import GPCD, close_rig, emulated_rig, wait_for_frames
 from drivers.base import DriverContext
 from drivers.registry import build_all
 from gpcd.cli import main as gpcd_main
-from gpcd.commands.jog import Recording, assess, run_jog
 from gpcd.config import Config, load
 from gpcd.runtime.clock import VirtualClock
+from gpcd.tools.jog import Recording, assess, run_jog
 from sim.emulator import Emulator, EmulatorOptions
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -30,19 +30,19 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def jog_in_process(tmp_path: Path, motor_sign: int, encoder_sign: int,
                    stiffness: float = 20.0) -> tuple[Recording, Emulator]:
+    return jog_on_emulator(tmp_path, EmulatorOptions(
+        hold_deg=0.0, motor_sign=motor_sign, encoder_sign=encoder_sign,
+        hold_stiffness_nm_per_rad=stiffness))
+
+
+def jog_on_emulator(tmp_path: Path, options: EmulatorOptions) -> tuple[Recording, Emulator]:
+    """The jog's loop in lockstep with the emulator on a virtual clock: its wait ticks the
+    emulator every 1 ms up to the deadline."""
     clock = VirtualClock(10**9)
-    options = EmulatorOptions(hold_deg=0.0, motor_sign=motor_sign, encoder_sign=encoder_sign,
-                              hold_stiffness_nm_per_rad=stiffness)
     emulator, _, drivers = emulated_rig(tmp_path / "rig", options, clock)
-
-    def wait_until(deadline_ns: int) -> None:
-        while clock() < deadline_ns:
-            clock.advance(1_000_000)
-            emulator.tick()
-        wait_for_frames(drivers)
-
+    wait = emulator.lockstep(0.001, then=lambda: wait_for_frames(drivers))
     try:
-        rec = run_jog(drivers.inclinometer, drivers.encoder, drivers.motor, clock, wait_until,
+        rec = run_jog(drivers, clock, wait,
                       torque_nm=0.05, pulse_s=0.2, period_s=0.01, max_wheel_speed_rad_s=1500)
     finally:
         close_rig(emulator, drivers)
@@ -189,20 +189,7 @@ def test_jog_on_the_unheld_sim_refuses_sign_advice(capsys: pytest.CaptureFixture
 
 def test_jog_on_the_unheld_emulator_refuses_sign_advice(tmp_path: Path) -> None:
     # No --hold-deg: the hand lets go as soon as the torque leaves zero, and the body falls.
-    clock = VirtualClock(10**9)
-    emulator, _, drivers = emulated_rig(tmp_path / "rig", EmulatorOptions(), clock)
-
-    def wait_until(deadline_ns: int) -> None:
-        while clock() < deadline_ns:
-            clock.advance(1_000_000)
-            emulator.tick()
-        wait_for_frames(drivers)
-
-    try:
-        rec = run_jog(drivers.inclinometer, drivers.encoder, drivers.motor, clock, wait_until,
-                      torque_nm=0.05, pulse_s=0.2, period_s=0.01, max_wheel_speed_rad_s=1500)
-    finally:
-        close_rig(emulator, drivers)
+    rec, _ = jog_on_emulator(tmp_path, EmulatorOptions())
     plant = Config().plant
     verdict = assess(rec, plant.i2, plant.inertia)
     assert not verdict.held and not verdict.ok
@@ -271,3 +258,28 @@ def test_probe_into_a_closed_pipe_ends_quietly() -> None:
     assert first.startswith("t ") and "theta1" in first
     assert status == 0 and proc.stderr.read() == ""
     assert time.monotonic() - started < 5.0  # at the next line, not after --duration
+
+
+def test_probe_runs_on_the_loop_and_reports_until_its_reader_goes(monkeypatch: pytest.MonkeyPatch
+                                                                  ) -> None:
+    """gpcd.tools.probe on the packaged sim: reports every 0.2 s; an exception of the report
+    (a closed pipe) ends the probe with the drivers closed, the motor never written."""
+    from drivers.none import NullMotor
+    from gpcd.tools.probe import probe
+
+    written: list[float] = []
+    monkeypatch.setattr(NullMotor, "write", lambda self, torque_nm: written.append(torque_nm))
+    reports: list[float] = []
+
+    def report(t_s: float, stats: object, drivers: object) -> None:
+        reports.append(t_s)
+        if len(reports) == 3:
+            raise BrokenPipeError
+
+    with pytest.raises(BrokenPipeError):
+        probe(Config(), 5.0, report)
+    assert reports[0] < 0.2 and 0.4 <= reports[2] < 1.0  # room for a loaded machine
+    stats = probe(Config(), 0.3)
+    assert stats["inclinometer"].samples >= 10 and stats["encoder"].samples >= 10  # of 30
+    assert stats["inclinometer"].fault is None
+    assert set(written) <= {0.0}  # only the stand-in motor's zeros

@@ -29,12 +29,15 @@ from drivertools import GPCD, close_rig, emulated_rig, wait_for_frames
 from drivers import canopen
 from drivers.base import DriverContext, Inclinometer, Sample
 from drivers.registry import Drivers, build
-from gpcd.config import Config, load, parse
+from gpcd.config import Config, Disturbance, load, parse
 from gpcd.gain import gain_for
+from gpcd.runtime import loop as runtime_loop
 from gpcd.runtime.clock import VirtualClock
 from gpcd.runtime.cycle import Cycle, make_step
 from gpcd.runtime.telemetry import TelemetryRing
 from gpcd.safety import FAULT, RUNNING, Supervisor
+from gpcd.tools.runs import read_run
+from sim.disturbances import parse_push
 from sim.emulator import (
     COUNTER_CEILING,
     COUNTS_PER_REV,
@@ -44,7 +47,6 @@ from sim.emulator import (
     CanDrive,
     Emulator,
     EmulatorOptions,
-    Push,
     source_mapping,
 )
 
@@ -52,6 +54,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 PERIOD_NS = 10_000_000
 TICK_NS = 1_000_000
+PUSH_AT_1_5_S = Disturbance("impulse", start_s=1.5, duration_s=0.1, torque_nm=0.5)
+"""A push (``sim.disturbances`` impulse) of 0.5 N m for 0.1 s at 1.5 s."""
 
 
 @dataclass
@@ -75,16 +79,32 @@ class Loop:
         self.step.reset(clock())
 
     def run(self, seconds: float, run: Run | None = None) -> None:
-        for _ in range(round(seconds * 1e9 / PERIOD_NS)):
-            for _ in range(PERIOD_NS // TICK_NS):
-                self.clock.advance(TICK_NS)
-                self.emulator.tick()
-            wait_for_frames(self.drivers)
-            self.cycle.control(self.clock())
-            if run is not None:
-                run.tilt_deg.append(math.degrees(self.emulator.body.plant.theta1))
-                if self.emulator.rig is not None:
-                    run.raw_counts.append(int(self.emulator.rig.counter_path.read_text()))
+        """``seconds`` of control cycles on :class:`gpcd.runtime.loop.Loop`, in lockstep: the
+        loop's wait ticks the emulator every TICK_NS up to each deadline."""
+        wait = self.emulator.lockstep(TICK_NS * 1e-9, then=lambda: wait_for_frames(self.drivers))
+        runtime_loop.Loop(PERIOD_NS, self.clock, wait).run(
+            _Controlled(self, round(seconds * 1e9 / PERIOD_NS), run))
+
+
+@dataclass
+class _Controlled:
+    """``cycles`` control cycles of ``loop``, recording the body's tilt and the raw count."""
+
+    loop: Loop
+    cycles: int
+    record: Run | None
+
+    def cycle(self, index: int, deadline_ns: int, wake_ns: int) -> None:
+        loop, run = self.loop, self.record
+        loop.cycle.control(wake_ns)
+        if run is not None:
+            run.tilt_deg.append(math.degrees(loop.emulator.body.plant.theta1))
+            if loop.emulator.rig is not None:
+                run.raw_counts.append(int(loop.emulator.rig.counter_path.read_text()))
+
+    def slack(self, next_deadline_ns: int) -> bool:
+        self.cycles -= 1
+        return self.cycles > 0
 
 
 def sysfs_loop(tmp_path: Path, options: EmulatorOptions) -> tuple[Loop, Config]:
@@ -175,7 +195,7 @@ def test_the_body_resting_on_its_stop_spins_the_wheel_only_by_its_torque() -> No
 
 
 def test_holds_through_a_push_with_line_noise_and_a_wrapping_counter(tmp_path: Path) -> None:
-    options = EmulatorOptions(initial_tilt_deg=3.0, pushes=(Push(1.5, 0.5, 0.1),),
+    options = EmulatorOptions(initial_tilt_deg=3.0, disturbances=(PUSH_AT_1_5_S,),
                               line_noise=0.05, bad_checksums=0.05, seed=7)
     loop, _ = sysfs_loop(tmp_path, options)
     try:
@@ -254,7 +274,7 @@ drivers:
     config = parse(text, "<can>")
     clock = VirtualClock(10**9)
     drive_bus = can.Bus(interface="virtual", channel=channel)
-    options = EmulatorOptions(initial_tilt_deg=3.0, pushes=(Push(1.0, 0.4, 0.1),))
+    options = EmulatorOptions(initial_tilt_deg=3.0, disturbances=(parse_push("1.0:0.4:0.1"),))
     drive = CanDrive(drive_bus, 2, options, torque_constant_nm_per_a=0.05)
     emulator = Emulator(config, tmp_path, options, clock=clock, can_drive=drive)
     ctx = DriverContext.from_config(config, clock)
@@ -301,14 +321,6 @@ def test_can_bus_off_is_a_fault(can_loop: tuple[Loop, CanDrive, can.BusABC]) -> 
     assert "bus-off" in (loop.supervisor.fault_reason or "")
 
 
-def test_push_parsing() -> None:
-    assert Push.parse("8:0.5") == Push(8.0, 0.5, 0.1)
-    assert Push.parse("12:-0.3:0.05") == Push(12.0, -0.3, 0.05)
-    for bad in ("8", "x:1", "-1:0.5", "1:0.5:0", "1:nan"):
-        with pytest.raises(ValueError):
-            Push.parse(bad)
-
-
 PUSH_AT_S = 3.5
 
 
@@ -323,6 +335,18 @@ def wait_for(predicate: Callable[[], bool], what: str, procs: list[subprocess.Po
         if time.monotonic() > deadline:
             raise AssertionError(f"{what}: timed out")
         time.sleep(0.05)
+
+
+def assert_held_through_the_push(rows: list[list[float]]) -> None:
+    """The emulator's truth rows of a daemon's run: engaged before the push at PUSH_AT_S, moved
+    by it, upright again in the last second."""
+    released = next(r[0] for r in rows if r[6] == 0)
+    assert released < PUSH_AT_S, "the daemon never engaged before the push"
+    after_push = [abs(math.degrees(r[1])) for r in rows if PUSH_AT_S <= r[0] < PUSH_AT_S + 1]
+    end = rows[-1][0]
+    last_second = [abs(math.degrees(r[1])) for r in rows if r[0] > end - 1.0]
+    assert max(after_push) > 1.0  # the push moved it
+    assert max(last_second) < 0.5  # and the daemon brought it back upright
 
 
 def truth_rows(path: Path) -> list[list[float]]:
@@ -370,20 +394,12 @@ def test_daemon_holds_the_emulated_pendulum_across_processes(tmp_path: Path) -> 
         assert int(dac.read_text().split()[0]) == 2048  # (2048 − 2048) × scale = 0 V
         time.sleep(0.1)
         assert truth_rows(truth)[-1][5] == 0.0  # the emulated wheel feels no torque
-        released = next(r[0] for r in rows if r[6] == 0)
-        assert released < PUSH_AT_S, "the daemon never engaged before the push"
-        after_push = [abs(math.degrees(r[1])) for r in rows if PUSH_AT_S <= r[0] < PUSH_AT_S + 1]
-        end = rows[-1][0]
-        last_second = [abs(math.degrees(r[1])) for r in rows if r[0] > end - 1.0]
-        assert max(after_push) > 1.0  # the push moved it
-        assert max(last_second) < 0.5  # and the daemon brought it back upright
+        assert_held_through_the_push(rows)
         assert abs(rows[-1][2]) < 0.1
-        header, *records = telemetry.read_text().splitlines()
-        columns = header.split(",")
-        last = dict(zip(columns, records[-1].split(",")))
-        assert last["state"] == "stopping" and float(last["u"]) == 0.0
-        assert int(float(last["bad_bytes"])) > 0  # the line noise was seen and skipped
-        assert not any(dict(zip(columns, r.split(",")))["state"] == "fault" for r in records)
+        recorded = read_run(telemetry, ("state", "u", "bad_bytes"))
+        assert recorded["state"][-1] == "stopping" and recorded["u"][-1] == 0.0
+        assert int(recorded["bad_bytes"][-1]) > 0  # the line noise was seen and skipped
+        assert "fault" not in set(recorded["state"])
     finally:
         for proc in procs:
             if proc.poll() is None:
@@ -494,19 +510,12 @@ def test_daemon_holds_the_emulated_can_drive_across_processes(tmp_path: Path) ->
         assert daemon.returncode == 0, err
         time.sleep(0.2)
         assert truth_rows(truth)[-1][5] == 0.0  # the zero and its SYNC reached the drive
-        released = next(r[0] for r in rows if r[6] == 0)
-        assert released < PUSH_AT_S, "the daemon never engaged before the push"
-        after_push = [abs(math.degrees(r[1])) for r in rows if PUSH_AT_S <= r[0] < PUSH_AT_S + 1]
-        end = rows[-1][0]
-        last_second = [abs(math.degrees(r[1])) for r in rows if r[0] > end - 1.0]
-        assert max(after_push) > 1.0
-        assert max(last_second) < 0.5
-        header, *records = telemetry.read_text().splitlines()
-        columns = header.split(",")
-        parsed = [dict(zip(columns, r.split(","))) for r in records]
-        assert parsed[-1]["state"] == "stopping" and float(parsed[-1]["u"]) == 0.0
-        assert not any(r["state"] == "fault" for r in parsed)
-        running = [abs(float(r["theta2_dot"])) for r in parsed if r["state"] == "running"]
+        assert_held_through_the_push(rows)
+        recorded = read_run(telemetry, ("state", "u", "theta2_dot"))
+        assert recorded["state"][-1] == "stopping" and recorded["u"][-1] == 0.0
+        assert "fault" not in set(recorded["state"])
+        running = [abs(float(w)) for w, state in zip(recorded["theta2_dot"], recorded["state"])
+                   if state == "running"]
         # No rate spike from a mis-stamped TPDO (item 1): the estimate's peak is the wheel's.
         true_peak = max(abs(r[4]) for r in rows)
         assert max(running) < 1.25 * true_peak + 10.0, (max(running), true_peak)
@@ -573,3 +582,48 @@ def test_the_emulated_drive_obeys_an_independent_canopen_master() -> None:
         server.join()
         network.disconnect()
         drive_bus.shutdown()
+
+
+def test_run_ticks_on_the_loop_in_lockstep_with_a_virtual_clock(tmp_path: Path) -> None:
+    """``Emulator.run`` on :class:`gpcd.runtime.loop.Loop`: a tick per period on the virtual
+    clock, whose wait jumps to the deadline; the push (a ``sim.disturbances`` impulse) lands on
+    the body at its time, here on a body let go at once."""
+    clock = VirtualClock(10**9)
+    options = EmulatorOptions(initial_tilt_deg=0.0, disturbances=(parse_push("0.2:0.5:0.1"),))
+    emulator = Emulator(Config(), tmp_path / "rig", options, clock=clock)
+    emulator.open()
+    try:
+        emulator.body.release()
+        ticks: list[int] = []
+
+        def stop() -> bool:
+            ticks.append(clock())
+            return len(ticks) == 300
+
+        emulator.run(stop, tick_s=0.001, wait=clock.sleep_until)
+        assert ticks == [10**9 + k * TICK_NS for k in range(1, 301)]
+        plant = emulator.body.plant
+        assert plant.t == pytest.approx(0.3)
+        # Upright and still until the push at 0.2 s: then it tips towards +θ1.
+        assert plant.theta1 > 0.0 and plant.theta1_dot > 0.0
+        assert emulator.pty.frames == 1 + 150  # at the first tick, then at 500 Hz for 0.3 s
+    finally:
+        emulator.close()
+
+
+def test_open_rig_lays_out_and_takes_down_everything(tmp_path: Path) -> None:
+    """``gpcd emulate``'s rig: a temporary folder, the truth CSV and the emulator, all closed
+    and removed on the way out; a rig that cannot be laid out is a RigError."""
+    from sim.emulator import RigError, open_rig
+
+    truth = tmp_path / "truth.csv"
+    with open_rig(Config(), EmulatorOptions(), truth=truth) as emulator:
+        assert emulator.rig is not None and emulator.rig.counter_path.exists()
+        assert truth.read_text().startswith("t,theta1,")
+        folder = emulator.folder
+        emulator.tick()
+    assert not folder.exists() and not folder.parent.exists()
+    assert emulator.pty.master == -1 and emulator.rig.count_fd == -1
+    with pytest.raises(RigError, match="cannot lay out the rig"):
+        with open_rig(Config(), EmulatorOptions(), truth=tmp_path / "no" / "truth.csv"):
+            pass
