@@ -12,7 +12,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from types import TracebackType
-from typing import TYPE_CHECKING, Any, ClassVar, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeVar
 
 if TYPE_CHECKING:
     from gpcd.config import Config
@@ -39,6 +39,19 @@ class Sample:
     def __init__(self) -> None:
         self.value = 0.0
         self.stamp_ns = 0
+
+
+class TrueState(Protocol):
+    """The true state of a simulated plant, for the telemetry's ``*_true`` columns."""
+
+    @property
+    def theta1(self) -> float: ...  # [rad]
+
+    @property
+    def theta1_dot(self) -> float: ...  # [rad/s]
+
+    @property
+    def theta2_dot(self) -> float: ...  # [rad/s]
 
 
 @dataclass
@@ -94,6 +107,12 @@ class Inclinometer(Driver):
     """The body angle θ1 [rad] from the vertical."""
 
     role = "inclinometer"
+
+    @property
+    def truth(self) -> TrueState | None:
+        """The true state behind the readings where a simulated plant knows it (``kind: sim``);
+        None on a real rig. The telemetry has true-state columns only when this is not None."""
+        return None
 
     @abstractmethod
     def poll(self) -> Sample | None:

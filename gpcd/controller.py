@@ -8,7 +8,8 @@ the law Δu = −K·x_e (eq 13) is four multiplications on floats.
 from __future__ import annotations
 
 from drivers.base import Sample
-from gpcd.estimator import Estimator
+from gpcd.config import Config
+from gpcd.estimator import Estimator, make_estimator
 from gpcd.gpc import Gain
 from gpcd.safety import RUNNING, Limits, Supervisor, check
 
@@ -66,3 +67,11 @@ class ControllerStep:
             u = 0.0
         self.u_nm = u
         return u
+
+
+def make_step(config: Config, gain: Gain, supervisor: Supervisor) -> ControllerStep:
+    """The controller step of ``config`` around ``gain``, with the estimator ``estimator.kind``
+    designed for the nominal plant at the control period."""
+    estimator = make_estimator(config.plant, config.controller.period_s, config.estimator)
+    return ControllerStep(gain, config.motor.torque_limit_nm, estimator,
+                          Limits.from_config(config.safety), supervisor)

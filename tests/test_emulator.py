@@ -30,9 +30,10 @@ from drivers import canopen
 from drivers.base import DriverContext, Inclinometer, Sample
 from drivers.registry import Drivers, build
 from gpcd.config import Config, load, parse
+from gpcd.controller import make_step
 from gpcd.gain import gain_for
 from gpcd.runtime.clock import VirtualClock
-from gpcd.runtime.cycle import Cycle, make_step
+from gpcd.runtime.cycle import Cycle
 from gpcd.runtime.telemetry import TelemetryRing
 from gpcd.safety import FAULT, RUNNING, Supervisor
 from sim.emulator import (

@@ -168,8 +168,9 @@ def test_the_phase_of_the_low_pass_matches_the_closed_form() -> None:
 def test_a_realistic_rig_cycle_keeps_no_allocations() -> None:
     # The per-cycle path with the models on: sensors at their rates, drive, pushes and a mass,
     # and the Kalman estimator; noise blocks are refilled on the way (4096 draws each).
+    from gpcd.controller import make_step
     from gpcd.gain import gain_for
-    from gpcd.runtime.cycle import Cycle, make_step
+    from gpcd.runtime.cycle import Cycle
     from gpcd.runtime.telemetry import TelemetryRing
     from gpcd.safety import Supervisor
 

@@ -1,29 +1,24 @@
 """One control cycle's work on the drivers: poll → controller step → motor write → record.
 
-Shared by ``gpcd simulate`` (virtual clock) and the daemon's loop (monotonic clock).
+Shared by ``gpcd simulate`` (virtual clock), the daemon's loop and ``gpcd bench`` (monotonic
+clock), all wired by :func:`wire`.
 """
 
 from __future__ import annotations
 
 from drivers.registry import Drivers
 from gpcd.config import Config
-from gpcd.controller import ControllerStep
-from gpcd.estimator import make_estimator
+from gpcd.controller import ControllerStep, make_step
 from gpcd.gpc import Gain
 from gpcd.runtime.telemetry import TelemetryRing
-from gpcd.safety import Limits, Supervisor
-
-
-def make_step(config: Config, gain: Gain, supervisor: Supervisor) -> ControllerStep:
-    """The controller step of ``config`` around ``gain``, with the estimator ``estimator.kind``
-    designed for the nominal plant at the control period."""
-    estimator = make_estimator(config.plant, config.controller.period_s, config.estimator)
-    return ControllerStep(gain, config.motor.torque_limit_nm, estimator,
-                          Limits.from_config(config.safety), supervisor)
+from gpcd.safety import Supervisor
 
 
 class Cycle:
-    """The per-cycle work on a set of drivers; allocates no containers."""
+    """The per-cycle work on a set of drivers; allocates no containers.
+
+    The ring has the true-state columns when the inclinometer knows the truth
+    (:attr:`drivers.base.Inclinometer.truth`, the sim drivers)."""
 
     def __init__(self, drivers: Drivers, step: ControllerStep, torque_per_volt: float,
                  ring: TelemetryRing) -> None:
@@ -34,7 +29,7 @@ class Cycle:
         self.supervisor = step.supervisor
         self.volts_per_nm = 1.0 / torque_per_volt
         self.ring = ring
-        self.truth = getattr(drivers.inclinometer, "truth", None)
+        self.truth = drivers.inclinometer.truth
         self.u_nm = 0.0
 
     def control(self, now_ns: int) -> float:
@@ -68,3 +63,15 @@ class Cycle:
                           st.theta2_dot, self.u_nm, self.u_nm * self.volts_per_nm,
                           wake_latency_us, work_us, self.supervisor.state, bad,
                           truth.theta1, truth.theta1_dot, truth.theta2_dot)
+
+
+def wire(config: Config, drivers: Drivers, gain: Gain, supervisor: Supervisor, *,
+         ring_rows: int, now_ns: int) -> Cycle:
+    """The one wiring of simulate, the daemon and bench: ``config``'s controller step around
+    ``gain`` (:func:`gpcd.controller.make_step`), reset at ``now_ns`` [ns], working on
+    ``drivers`` into a telemetry ring of ``ring_rows`` rows, with the true-state columns only
+    when the plant provides them."""
+    step = make_step(config, gain, supervisor)
+    step.reset(now_ns)
+    ring = TelemetryRing(ring_rows, with_truth=drivers.inclinometer.truth is not None)
+    return Cycle(drivers, step, config.motor.torque_per_volt, ring)

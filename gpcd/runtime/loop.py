@@ -5,7 +5,8 @@ never burst through. The wait sleeps until ``spin_ns`` before the deadline, then
 clock, because a sleep's wake-up is late by tens to hundreds of microseconds. One thread does
 everything: a Python thread beside the loop wrecks its timing through the GIL, so control-socket
 requests, telemetry writes and log output run in the slack after the motor write (:class:`Service`).
-Clock and wait are injected, so the same loop runs on a virtual clock in tests.
+Clock and wait are injected, so the same loop runs on a virtual clock whose wait advances time
+(``gpcd simulate``, lockstep, and the tests).
 """
 
 from __future__ import annotations
@@ -115,10 +116,11 @@ class Loop:
         self.stats = stats if stats is not None else LoopStats(period_ns)
         self.on_overrun = on_overrun
 
-    def run(self, service: Service) -> None:
-        """Cycle at ``clock() + period``, ``+ 2 period``, … until ``service.slack`` says stop."""
+    def run(self, service: Service, first_deadline_ns: int | None = None) -> None:
+        """Cycle at ``first_deadline_ns`` (default ``clock() + period``), then every period, until
+        ``service.slack`` says stop. A lockstep simulation starts at once, at ``clock()``."""
         clock, wait, period, stats = self.clock, self.wait, self.period_ns, self.stats
-        deadline = clock() + period
+        deadline = clock() + period if first_deadline_ns is None else first_deadline_ns
         index = 0
         while True:
             wait(deadline)

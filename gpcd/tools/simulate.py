@@ -1,7 +1,8 @@
 """``gpcd simulate``: the controller step against the sim drivers in lockstep on a virtual clock.
 
-The same drivers, step and telemetry as the daemon, as fast as the machine goes; it ends at the
-first safety fault (a fall is a result, not an error). Paper §4's scenarios are configs.
+The same wiring (:func:`gpcd.runtime.cycle.wire`), loop and telemetry as the daemon, on a
+virtual clock whose wait advances time, as fast as the machine goes; it ends at the first safety
+fault (a fall is a result, not an error). Paper §4's scenarios are configs.
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ from gpcd.config import ROLES, Config
 from gpcd.configreader import ConfigError
 from gpcd.gain import gain_for
 from gpcd.runtime.clock import VirtualClock
-from gpcd.runtime.cycle import Cycle, make_step
+from gpcd.runtime.cycle import Cycle, wire
+from gpcd.runtime.loop import Loop, LoopStats
 from gpcd.runtime.telemetry import CsvWriter, TelemetryRing
 from gpcd.safety import FAULT, Supervisor
 
@@ -83,42 +85,61 @@ def run(config: Config, duration_s: float, out: str | Path | None = None, *,
     clock = VirtualClock()
     drivers = build_all(DriverContext(config, clock))
     supervisor = Supervisor(armed=True)
-    step = make_step(config, gain, supervisor)
     period_s = config.controller.period_s
     period_ns = round(period_s * 1e9)
     n = max(1, round(duration_s / period_s))
-    ring = TelemetryRing(min(n, CHUNK), with_truth=True)
+    work = wire(config, drivers, gain, supervisor, ring_rows=min(n, CHUNK), now_ns=clock())
     writer = None
     if out is not None:
         # Opened before the run, so a bad path is refused at once, not after the simulation.
         try:
-            writer = CsvWriter(out, ring)
+            writer = CsvWriter(out, work.ring)
         except OSError as exc:
             raise ConfigError(str(out), "", f"cannot write: {exc.strerror or exc}") from None
-    summary = _Summary(ring, period_s, keep_columns)
-    cycle = Cycle(drivers, step, config.motor.torque_per_volt, ring)
-    step.reset(clock())
-    start = clock()
+    summary = _Summary(work.ring, period_s, keep_columns)
     try:
-        for first in range(0, n, ring.capacity):
-            for k in range(first, min(n, first + ring.capacity)):
-                deadline = start + k * period_ns
-                clock.sleep_until(deadline)
-                cycle.control(deadline)
-                cycle.record(k, (deadline - start) * 1e-9, 0.0, 0.0)
-                if supervisor.state == FAULT:
-                    break
-            summary.take()
-            if writer is not None:
-                writer.drain()
-            if supervisor.state == FAULT:
-                break
-            if progress is not None:
-                progress(ring.written, n)
+        Loop(period_ns, clock, clock.sleep_until, LoopStats(period_ns, capacity=1)).run(
+            _Lockstep(work, n, summary, writer, progress, clock()), first_deadline_ns=clock())
     finally:
         if writer is not None:
             writer.close()  # the rows of an interrupted run are kept
     return SimRun(summary.result(supervisor.fault_reason), summary.columns())
+
+
+class _Lockstep:
+    """The run as the loop's service on the virtual clock: a cycle at each deadline; in the
+    slack, each time the ring is full (or the run ends), the summary and ``--out`` take it in.
+    Ends after ``cycles`` cycles or at the first safety fault."""
+
+    def __init__(self, work: Cycle, cycles: int, summary: _Summary, writer: CsvWriter | None,
+                 progress: Progress | None, start_ns: int) -> None:
+        self.work = work
+        self.supervisor = work.supervisor
+        self.ring = work.ring
+        self.cycles = cycles
+        self.summary = summary
+        self.writer = writer
+        self.progress = progress
+        self.start_ns = start_ns
+
+    def cycle(self, index: int, deadline_ns: int, wake_ns: int) -> None:
+        work = self.work
+        work.control(wake_ns)
+        work.record(index, (deadline_ns - self.start_ns) * 1e-9, 0.0, 0.0)
+
+    def slack(self, next_deadline_ns: int) -> bool:
+        done = self.ring.written
+        fault = self.supervisor.state == FAULT
+        if not fault and done < self.cycles and done % self.ring.capacity:
+            return True
+        self.summary.take()
+        if self.writer is not None:
+            self.writer.drain()
+        if fault:
+            return False
+        if self.progress is not None:
+            self.progress(done, self.cycles)
+        return done < self.cycles
 
 
 class _Summary:
