@@ -132,10 +132,10 @@ def test_status_says_dry_run_and_each_drivers_warning(tmp_path: Path,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     h = Harness(tmp_path)
     h.cycles(3)
-    status = h.service.handle({"cmd": "status"})
+    status = h.requests.handle({"cmd": "status"})
     assert status["dry_run"] is False
     assert {d["warning"] for d in status["drivers"].values()} == {None}
     monkeypatch.setattr(type(h.drivers.encoder), "warning",
                         property(lambda self: "CAN bus can0 is error-passive"))
-    status = json.loads(json.dumps(h.service.handle({"cmd": "status"})))
+    status = json.loads(json.dumps(h.requests.handle({"cmd": "status"})))
     assert status["drivers"]["encoder"]["warning"] == "CAN bus can0 is error-passive"

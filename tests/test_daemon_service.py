@@ -13,12 +13,11 @@ import pytest
 from drivers.base import DriverContext, Sample
 from drivers.registry import Drivers, build_all
 from gpcd.config import Config, from_mapping
+from gpcd.gain import gain_for
 from gpcd.runtime import faultlatch
 from gpcd.runtime.clock import VirtualClock
-from gpcd.runtime.daemon import ControlService
 from gpcd.runtime.loop import Loop, LoopStats
-from gpcd.runtime.sdnotify import Notifier
-from gpcd.runtime.telemetry import CsvWriter, TelemetryRing
+from gpcd.runtime.service import DaemonService, build_service
 from gpcd.safety import Supervisor
 
 PERIOD_NS = 10_000_000
@@ -31,22 +30,23 @@ def make_config(**sections: Any) -> Config:
 
 
 class Harness:
-    """A ControlService on sim drivers and a virtual clock, stepped one cycle at a time."""
+    """The daemon's service on sim drivers and a virtual clock, stepped one cycle at a time."""
 
     def __init__(self, tmp: Path, config: Config | None = None, *, armed: bool = True,
                  latched: str | None = None) -> None:
         self.config = config or make_config()
         self.clock = VirtualClock(1_000_000_000)
         self.drivers = build_all(DriverContext(self.config, self.clock))
-        self.ring = TelemetryRing(4096, with_truth=True)
-        self.writer = CsvWriter(tmp / "telemetry.csv", self.ring)
         self.stats = LoopStats(PERIOD_NS)
         self.supervisor = Supervisor(armed=armed, fault_reason=latched)
         self.state_dir = tmp / "state"
-        self.service = ControlService(
-            self.config, self.drivers, self.supervisor, self.clock, writer=self.writer,
-            ring=self.ring, server=None, notifier=Notifier.from_environ({}),
+        self.service = build_service(
+            self.config, self.drivers, self.supervisor, self.clock,
+            gain=gain_for(self.config), telemetry_path=tmp / "telemetry.csv", socket_path=None,
             state_dir=self.state_dir, stats=self.stats)
+        assert self.service.writer is not None
+        self.writer = self.service.writer
+        self.requests = self.service.requests
         self.index = 0
         self.deadline = self.clock() + PERIOD_NS
         self.running = True
@@ -83,7 +83,7 @@ def test_manual_arming_waits_for_arm_then_engages(tmp_path: Path) -> None:
                 armed=False)
     h.cycles(5)
     assert h.supervisor.state_name == "disarmed" and h.torque == 0.0
-    assert h.service.handle({"cmd": "arm"}) == {"ok": True, "state": "idle"}
+    assert h.requests.handle({"cmd": "arm"}) == {"ok": True, "state": "idle"}
     h.cycles(1)
     assert h.supervisor.state_name == "running" and h.torque != 0.0
 
@@ -136,7 +136,7 @@ def test_sensor_faults_zero_the_torque_within_one_cycle(tmp_path: Path, mode: st
     h = Harness(tmp_path)
     faulty = Faulty(h.drivers.inclinometer)
     h.drivers = Drivers(faulty, h.drivers.encoder, h.drivers.motor)  # type: ignore[arg-type]
-    h.service.cycle_work.inclinometer = faulty  # type: ignore[assignment]
+    h.service.control.work.inclinometer = faulty  # type: ignore[assignment]
     h.cycles(50)
     assert h.supervisor.state_name == "running" and h.torque != 0.0
     faulty.mode = mode
@@ -197,7 +197,7 @@ def test_an_exception_in_the_cycle_is_a_fault_at_zero_and_the_loop_goes_on(
         tmp_path: Path) -> None:
     h = Harness(tmp_path)
     raising = Raising(h.drivers.encoder)
-    h.service.cycle_work.encoder = raising  # type: ignore[assignment]
+    h.service.control.work.encoder = raising  # type: ignore[assignment]
     h.cycles(20)
     assert h.supervisor.state_name == "running" and h.torque != 0.0
     raising.broken = True
@@ -206,7 +206,7 @@ def test_an_exception_in_the_cycle_is_a_fault_at_zero_and_the_loop_goes_on(
     assert h.torque == 0.0
     assert "internal error" in (faultlatch.load(h.state_dir) or "")
     h.cycles(5)  # still cycling and answering, at zero torque
-    assert h.running and h.service.handle({"cmd": "status"})["state"] == "fault"
+    assert h.running and h.requests.handle({"cmd": "status"})["state"] == "fault"
     rows = h.rows()
     assert [int(r[0]) for r in rows] == list(range(26)) and float(rows[20][6]) == 0.0
 
@@ -217,7 +217,7 @@ def test_a_telemetry_disk_error_stops_the_telemetry_not_the_balancing(tmp_path: 
     h.writer._file = open("/dev/full", "w", buffering=1)  # every write: ENOSPC
     h.cycles(50)
     assert h.running and h.supervisor.state_name == "running"
-    assert h.service.writer is None and h.service.failed_writer is not None
+    assert h.writer.error == "ENOSPC"  # the file is stopped, not the balancing
 
 
 def test_a_stall_as_long_as_the_sensor_timeout_is_a_fault(tmp_path: Path) -> None:
@@ -245,17 +245,18 @@ def test_reset_clears_the_latch_and_disarms(tmp_path: Path) -> None:
     h = Harness(tmp_path, latched="latched from an earlier run: tilt")
     h.cycles(3)
     assert h.supervisor.state_name == "fault" and h.torque == 0.0
-    assert h.service.handle({"cmd": "arm"})["ok"] is False
-    assert h.service.handle({"cmd": "reset"}) == {"ok": True, "state": "disarmed"}
+    assert h.requests.handle({"cmd": "arm"})["ok"] is False
+    assert h.requests.handle({"cmd": "reset"}) == {"ok": True, "state": "disarmed"}
     assert faultlatch.load(tmp_path / "state") is None
-    assert h.service.handle({"cmd": "reset"}) == {"ok": True, "state": "disarmed", "changed": False}
-    assert h.service.handle({"cmd": "arm"}) == {"ok": True, "state": "idle"}
+    assert h.requests.handle({"cmd": "reset"}) == {"ok": True, "state": "disarmed",
+                                                   "changed": False}
+    assert h.requests.handle({"cmd": "arm"}) == {"ok": True, "state": "idle"}
 
 
 def test_stop_is_a_last_real_cycle_at_zero_and_no_row_is_lost(tmp_path: Path) -> None:
     h = Harness(tmp_path)
     h.cycles(120)
-    h.service.request_stop("test")
+    h.service.control.stop.request("test")
     h.cycles(10)
     assert not h.running
     assert h.torque == 0.0
@@ -270,13 +271,20 @@ def test_stop_is_a_last_real_cycle_at_zero_and_no_row_is_lost(tmp_path: Path) ->
 def test_status_has_the_contract_fields(tmp_path: Path) -> None:
     h = Harness(tmp_path)
     h.cycles(10)
-    status = h.service.handle({"cmd": "status"})
+    status = h.requests.handle({"cmd": "status"})
     for key in ("state", "fault_reason", "cycles", "overruns", "wake_latency_us", "theta1_deg",
                 "uptime_s", "drivers"):
         assert key in status
     assert set(status["wake_latency_us"]) == {"p50", "p99", "max"}
     assert set(status["drivers"]) == {"inclinometer", "encoder", "motor"}
-    assert h.service.handle({"cmd": "bogus"})["ok"] is False
+    assert h.requests.handle({"cmd": "bogus"})["ok"] is False
+
+
+def quiet_service(cfg: Config, drivers: Drivers, clock: VirtualClock,
+                  stats: LoopStats) -> DaemonService:
+    """The service without telemetry file, socket or state folder."""
+    return build_service(cfg, drivers, Supervisor(armed=True), clock, gain=gain_for(cfg),
+                         telemetry_path=None, socket_path=None, state_dir=None, stats=stats)
 
 
 def test_the_cycle_allocates_nothing_over_100k_cycles(tmp_path: Path) -> None:
@@ -284,10 +292,7 @@ def test_the_cycle_allocates_nothing_over_100k_cycles(tmp_path: Path) -> None:
     cfg = make_config(sim={"initial_tilt_deg": 1.0})
     clock = VirtualClock(0)
     drivers = build_all(DriverContext(cfg, clock))
-    ring = TelemetryRing(256, with_truth=True)
-    service = ControlService(cfg, drivers, Supervisor(armed=True), clock, writer=None, ring=ring,
-                             server=None, notifier=Notifier.from_environ({}), state_dir=None,
-                             stats=LoopStats(PERIOD_NS, capacity=1024))
+    service = quiet_service(cfg, drivers, clock, LoopStats(PERIOD_NS, capacity=1024))
     samples: list[int] = []
 
     class Counting:
@@ -302,7 +307,7 @@ def test_the_cycle_allocates_nothing_over_100k_cycles(tmp_path: Path) -> None:
             return ok and n < 100_000
 
     Loop(PERIOD_NS, clock, clock.sleep_until, service.stats).run(Counting())
-    assert service.supervisor.state_name == "running"
+    assert service.control.supervisor.state_name == "running"
     # the first samples include warm-up (ring filling, caches); after that, flat
     steady = samples[2:]
     assert max(steady) - min(steady) < 50, samples
@@ -319,10 +324,8 @@ def test_the_cycle_creates_no_lasting_containers(tmp_path: Path, estimator: str,
     cfg = make_config(sim={"initial_tilt_deg": 1.0, "sensors": sensors},
                       estimator={"kind": estimator})
     clock = VirtualClock(0)
-    service = ControlService(cfg, build_all(DriverContext(cfg, clock)), Supervisor(armed=True),
-                             clock, writer=None, ring=TelemetryRing(256, with_truth=True),
-                             server=None, notifier=Notifier.from_environ({}), state_dir=None,
-                             stats=LoopStats(PERIOD_NS))
+    service = quiet_service(cfg, build_all(DriverContext(cfg, clock)), clock,
+                            LoopStats(PERIOD_NS))
     for k in range(200):  # warm-up: caches, the ring's first pass
         clock.advance(PERIOD_NS)
         service.cycle(k, clock(), clock())
@@ -338,7 +341,7 @@ def test_the_cycle_creates_no_lasting_containers(tmp_path: Path, estimator: str,
     finally:
         gc.callbacks.pop()
         gc.set_threshold(*old)
-    assert service.supervisor.state_name == "running"
+    assert service.control.supervisor.state_name == "running"
     assert collections.count("start") <= 20
 
 
@@ -352,7 +355,7 @@ def test_a_rig_resting_beyond_max_tilt_waits_instead_of_faulting(tmp_path: Path,
     h.cycles(20)
     assert h.supervisor.state_name == ("idle" if armed else "disarmed") and h.torque == 0.0
     if not armed:
-        assert h.service.handle({"cmd": "arm"}) == {"ok": True, "state": "idle"}
+        assert h.requests.handle({"cmd": "arm"}) == {"ok": True, "state": "idle"}
         h.cycles(5)
         assert h.supervisor.state_name == "idle"
     truth = h.drivers.inclinometer.truth  # type: ignore[attr-defined]
@@ -364,7 +367,7 @@ def test_a_rig_resting_beyond_max_tilt_waits_instead_of_faulting(tmp_path: Path,
 def test_a_silent_sensor_faults_even_while_disarmed(tmp_path: Path) -> None:
     h = Harness(tmp_path, make_config(safety={"arming": "manual"}), armed=False)
     faulty = Faulty(h.drivers.inclinometer)
-    h.service.cycle_work.inclinometer = faulty  # type: ignore[assignment]
+    h.service.control.work.inclinometer = faulty  # type: ignore[assignment]
     h.cycles(3)
     assert h.supervisor.state_name == "disarmed"
     faulty.mode = "silent"
@@ -378,7 +381,7 @@ def test_status_percentiles_cover_only_the_cycles_run(tmp_path: Path) -> None:
     h = Harness(tmp_path)
     for k in range(1, 11):
         h.stats.record(k * 10_000, k * 100_000)  # 10…100 µs late, 100…1000 µs of work
-    status = h.service.status()
+    status = h.requests.status()
     assert status["wake_latency_us"] == {"p50": 55.0, "p99": 99.1, "max": 100.0}
     assert status["work_us"]["p50"] == 550.0 and status["work_us"]["max"] == 1000.0
 
@@ -386,15 +389,15 @@ def test_status_percentiles_cover_only_the_cycles_run(tmp_path: Path) -> None:
 def test_a_disk_full_telemetry_says_stopped_with_the_errno_and_counts_lost_rows(
         tmp_path: Path) -> None:
     h = Harness(tmp_path)
-    assert h.service.status()["telemetry"]["error"] is None
+    assert h.requests.status()["telemetry"]["error"] is None
     h.cycles(5)
     h.writer.flush()
     h.writer._file.close()
     h.writer._file = open("/dev/full", "w", buffering=1)  # noqa: SIM115 - every write: ENOSPC
     h.cycles(20)
     assert h.running and h.supervisor.state_name == "running"
-    t = h.service.status()["telemetry"]
+    t = h.requests.status()["telemetry"]
     assert t["error"] == "ENOSPC" and t["path"].endswith("telemetry.csv")
     assert t["rows"] + t["lost"] == 25 and t["lost"] >= 20
     h.cycles(10)
-    assert h.service.status()["telemetry"]["lost"] == t["lost"] + 10
+    assert h.requests.status()["telemetry"]["lost"] == t["lost"] + 10

@@ -1,8 +1,8 @@
 """``gpcd bench``: the project's cyclictest — can this computer hold the control rate?
 
 A bare loop (the same :class:`gpcd.runtime.loop.Loop`, an empty cycle) and the full control loop
-(the daemon's :class:`gpcd.runtime.daemon.ControlService` on sim drivers, with its telemetry file
-and control socket) run in alternating blocks, so both see the same machine noise; then the
+(the daemon's service of :mod:`gpcd.runtime.service` on sim drivers, with its telemetry file and
+control socket) run in alternating blocks, so both see the same machine noise; then the
 controller step alone is timed. Real-time settings are applied as the daemon applies them."""
 
 from __future__ import annotations
@@ -20,12 +20,11 @@ import numpy as np
 from drivers.base import DriverContext, Sample
 from drivers.registry import build_all
 from gpcd.config import Config
+from gpcd.controller import make_step
 from gpcd.gain import gain_for
 from gpcd.runtime import logs, rt
-from gpcd.runtime.cycle import make_step
-from gpcd.runtime.daemon import ControlService, build_service
 from gpcd.runtime.loop import Loop, LoopStats, percentiles, sleep_then_spin
-from gpcd.runtime.sdnotify import Notifier
+from gpcd.runtime.service import DaemonService, build_service
 from gpcd.safety import RUNNING, Supervisor
 
 BLOCK_S = 0.25
@@ -74,23 +73,22 @@ class _Bare:
 class _Block:
     """A full service that ends at ``end_ns``."""
 
-    def __init__(self, service: ControlService, end_ns: int) -> None:
+    def __init__(self, service: DaemonService, clock: Any, end_ns: int) -> None:
+        self.cycle = service.cycle
         self.service = service
+        self.clock = clock
         self.end_ns = end_ns
 
-    def cycle(self, index: int, deadline_ns: int, wake_ns: int) -> None:
-        self.service.cycle(index, deadline_ns, wake_ns)
-
     def slack(self, next_deadline_ns: int) -> bool:
-        return self.service.slack(next_deadline_ns) and self.service.clock() < self.end_ns
+        return self.service.slack(next_deadline_ns) and self.clock() < self.end_ns
 
 
-def _full_service(config: Config, workdir: Path, clock: Any) -> ControlService:
+def _full_service(config: Config, workdir: Path, clock: Any, stats: LoopStats) -> DaemonService:
     """The daemon's own wiring (telemetry file, control socket) on sim drivers, silent."""
     return build_service(config, build_all(DriverContext(config, clock)), Supervisor(armed=True),
-                         clock, telemetry_path=workdir / "telemetry.csv",
-                         socket_path=workdir / "control.sock",
-                         notifier=Notifier.from_environ({}), state_dir=None, log=logs.silent())
+                         clock, gain=gain_for(config), telemetry_path=workdir / "telemetry.csv",
+                         socket_path=workdir / "control.sock", state_dir=None,
+                         log=logs.silent(), stats=stats)
 
 
 def _summary(lat_us: np.ndarray, late_threshold_us: float) -> dict[str, Any]:
@@ -164,17 +162,12 @@ def run(config: Config, period_s: float, duration_s: float,
                     loop.run(_Bare(clock, clock() + round(BLOCK_S * 1e9)))
                     bare_lat.append(stats.latencies_us())
                     continue
-                service = _full_service(cfg, Path(tmp), clock)
-                service.stats = stats
+                service = _full_service(cfg, Path(tmp), clock, stats)
                 loop.on_overrun = service.on_overrun
-                end = clock() + round(BLOCK_S * 1e9)
                 try:
-                    loop.run(_Block(service, end))
+                    loop.run(_Block(service, clock, clock() + round(BLOCK_S * 1e9)))
                 finally:
-                    if service.writer is not None:
-                        service.writer.close()
-                    if service.server is not None:
-                        service.server.close()
+                    service.close()
                 full_lat.append(stats.latencies_us())
                 full_work.append(stats.work_us())
                 overruns += stats.overruns
