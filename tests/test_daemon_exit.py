@@ -15,8 +15,8 @@ from drivers.base import DriverContext
 from drivers.registry import Drivers, build_all
 from gpcd.config import Config, from_mapping
 from gpcd.runtime import daemon, faultlatch, logs
-from gpcd.runtime.paths import RUNNING_FILE
-from sim.drivers import SimMotor
+from gpcd.runtime.paths import PID_FILE, RUNNING_FILE
+from sim.drivers import SimEncoder, SimMotor
 
 
 def make_config(tmp: Path, **sections: Any) -> Config:
@@ -139,3 +139,27 @@ def test_status_says_dry_run_and_each_drivers_warning(tmp_path: Path,
                         property(lambda self: "CAN bus can0 is error-passive"))
     status = json.loads(json.dumps(h.requests.handle({"cmd": "status"})))
     assert status["drivers"]["encoder"]["warning"] == "CAN bus can0 is error-passive"
+
+
+def test_a_driver_close_that_raises_is_logged_and_the_exit_path_goes_on(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An error out of the drivers' exit (a close that raised: a driver bug) does not skip the
+    rest of the shutdown: pid file released, marker settled, the error in the log. The zero
+    cannot then be told to have gone out, so it counts as not confirmed: exit 3, latched."""
+    def broken_close(self: Any) -> None:
+        raise OSError(5, "Input/output error")
+
+    monkeypatch.setattr(SimEncoder, "close", broken_close)
+    log = tmp_path / "log.jsonl"
+    with open(log, "w") as sink:
+        logs.configure(sink, json_lines=True)
+        status = daemon.run(make_config(tmp_path), daemon.Options(duration_s=0.2))
+    logs.configure(open("/dev/null", "w"), json_lines=True)  # noqa: SIM115
+    events = [json.loads(line) for line in log.read_text().splitlines()]
+    failed = [e for e in events if e["event"] == "drivers close failed"]
+    assert len(failed) == 1 and "Input/output error" in failed[0]["error"]
+    assert status == 3
+    assert "motor not zeroed at stop" in (faultlatch.load(tmp_path / "state") or "")
+    assert not (tmp_path / "run" / PID_FILE).exists()
+    assert not (tmp_path / "state" / RUNNING_FILE).exists()
+    assert events[-1]["event"] == "stopped"

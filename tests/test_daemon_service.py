@@ -10,14 +10,16 @@ from typing import Any
 
 import pytest
 
-from drivers.base import DriverContext, Sample
+from drivers.base import DriverContext, Inclinometer, Sample
 from drivers.registry import Drivers, build_all
 from gpcd.config import Config, from_mapping
 from gpcd.gain import gain_for
 from gpcd.runtime import faultlatch
 from gpcd.runtime.clock import VirtualClock
+from gpcd.runtime.cycle import wire
 from gpcd.runtime.loop import Loop, LoopStats
 from gpcd.runtime.service import DaemonService, build_service
+from gpcd.runtime.telemetry import BASE_COLUMNS, TRUTH_COLUMNS
 from gpcd.safety import Supervisor
 
 PERIOD_NS = 10_000_000
@@ -401,3 +403,68 @@ def test_a_disk_full_telemetry_says_stopped_with_the_errno_and_counts_lost_rows(
     assert t["rows"] + t["lost"] == 25 and t["lost"] >= 20
     h.cycles(10)
     assert h.requests.status()["telemetry"]["lost"] == t["lost"] + 10
+
+
+class Events:
+    """A logger that keeps (level, event, fields)."""
+
+    def __init__(self) -> None:
+        self.seen: list[tuple[str, str, dict[str, Any]]] = []
+
+    def __getattr__(self, level: str) -> Any:
+        return lambda event, **fields: self.seen.append((level, event, fields))
+
+
+def test_a_drivers_warning_is_logged_when_it_changes_not_every_slice(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    cfg = make_config()
+    clock = VirtualClock(0)
+    drivers = build_all(DriverContext(cfg, clock))
+    log = Events()
+    service = build_service(cfg, drivers, Supervisor(armed=True), clock, gain=gain_for(cfg),
+                            telemetry_path=None, socket_path=None, state_dir=None, log=log)
+    warning: list[str | None] = [None]
+    monkeypatch.setattr(type(drivers.encoder), "warning", property(lambda self: warning[0]))
+
+    def slices(n: int) -> None:
+        for k in range(n):
+            clock.advance(PERIOD_NS)
+            service.cycle(k, clock(), clock())
+            assert service.slack(clock() + PERIOD_NS)
+
+    slices(3)
+    warning[0] = "CAN bus can0 is error-passive"
+    slices(5)
+    warning[0] = None
+    slices(5)
+    changes = [(lvl, ev, f) for lvl, ev, f in log.seen if ev.startswith("driver warning")]
+    assert changes == [
+        ("warning", "driver warning", {"role": "encoder",
+                                       "warning": "CAN bus can0 is error-passive"}),
+        ("info", "driver warning cleared", {"role": "encoder",
+                                            "previous": "CAN bus can0 is error-passive"})]
+
+
+class RealRigInclinometer(Inclinometer):
+    """An inclinometer with no plant behind it: no truth."""
+
+    @classmethod
+    def from_options(cls, options: Any, ctx: DriverContext) -> RealRigInclinometer:
+        return cls()
+
+    def poll(self) -> Sample | None:
+        return None
+
+
+def test_the_wiring_has_true_state_columns_only_when_the_plant_provides_them() -> None:
+    cfg = make_config()
+    clock = VirtualClock(0)
+    sim = build_all(DriverContext(cfg, clock))
+    gain = gain_for(cfg)
+    with_truth = wire(cfg, sim, gain, Supervisor(armed=True), ring_rows=8, now_ns=0)
+    assert with_truth.ring.columns == BASE_COLUMNS + TRUTH_COLUMNS
+    assert with_truth.truth is sim.inclinometer.truth is not None
+    rig = Drivers(RealRigInclinometer(), sim.encoder, sim.motor)
+    without = wire(cfg, rig, gain, Supervisor(armed=True), ring_rows=8, now_ns=0)
+    assert without.ring.columns == BASE_COLUMNS and without.truth is None
+    assert without.ring.capacity == 8 and without.step.supervisor is without.supervisor

@@ -84,3 +84,12 @@ def test_stats_window_wraps() -> None:
     assert list(stats.latencies_us()) == [float(k) for k in range(12, 20)]
     assert list(stats.latencies_us(first=17)) == [17.0, 18.0, 19.0]
     assert percentiles(stats.latencies_us(first=100)) == {"p50": None, "p99": None, "max": None}
+
+
+def test_a_first_deadline_starts_the_schedule_there() -> None:
+    """Lockstep (``gpcd simulate``) cycles at once, at ``clock()``, then every period."""
+    clock = VirtualClock(7_000)
+    svc = Recorder(clock, 3)
+    Loop(PERIOD, clock, clock.sleep_until).run(svc, first_deadline_ns=clock())
+    assert svc.deadlines == [7_000, 7_000 + PERIOD, 7_000 + 2 * PERIOD]
+    assert svc.wakes == svc.deadlines
