@@ -229,8 +229,8 @@ class _Daemon:
         if service is not None:
             self.unsaved |= service.scheduler.changes.latch_unsaved
         attempt(log, "notify close", self.notifier.close)
-        if self.marked and not self.unsaved:  # the exit path ran: the next start need not
-            attempt(log, "running marker",  # assume the worst
-                    lambda: faultlatch.clear_running(self.state))
+        if self.marked and not self.unsaved:
+            # the exit path ran: the next start need not assume the worst
+            attempt(log, "running marker", lambda: faultlatch.clear_running(self.state))
         elif self.marked:
             log.error("running marker kept: a latched fault is not on disk")

@@ -132,7 +132,8 @@ class ChangeLog:
         self.state_dir = state_dir
         self.log = log
         self.last_state = supervisor.state
-        self.warnings: list[str | None] = [d.warning for d in self.drivers]
+        self.warnings: list[str | None] = [None] * len(self.drivers)
+        """The warnings last logged: one present at start is logged at the first slice."""
         self.latch_unsaved = False
         """A latched fault could not be written to the state directory: the exit path then
         keeps the running marker, so the next start assumes the worst."""
