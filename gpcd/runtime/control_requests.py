@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -46,6 +47,8 @@ class ControlRequests:
         self.dry_run = dry_run
         self.clock = control.clock
         self.started_ns = self.clock()
+        self.answers: dict[str, Callable[[], dict[str, Any]]] = {
+            "status": self._status, "stop": self._stop, "arm": self._arm, "reset": self._reset}
         self.server = None if socket_path is None else ControlServer(socket_path, self.handle)
 
     def serve(self, now_ns: int) -> None:
@@ -58,31 +61,40 @@ class ControlRequests:
             self.server.close()
 
     def handle(self, request: dict[str, Any]) -> dict[str, Any]:
-        cmd = request["cmd"]
+        answer = self.answers.get(request["cmd"])
+        if answer is None:
+            return {"ok": False, "error": f"unknown command {request['cmd']!r}"}
+        return answer()
+
+    def _status(self) -> dict[str, Any]:
+        return {"ok": True, **self.status()}
+
+    def _stop(self) -> dict[str, Any]:
+        """The state it stops from: "fault" stays, anything else ends "stopping"."""
         sup = self.supervisor
-        if cmd == "status":
-            return {"ok": True, **self.status()}
-        if cmd == "stop":  # the state it stops from: "fault" stays, anything else ends "stopping"
-            self.control.stop.request("gpcd stop")
-            return {"ok": True, "pid": os.getpid(), "state": sup.state_name,
-                    "fault_reason": sup.fault_reason}
-        if cmd == "arm":
-            if sup.state == FAULT:
-                return {"ok": False, "error": f"in fault ({sup.fault_reason}): gpcd reset first"}
-            if not sup.arm():
-                if sup.state == STOPPING:
-                    return {"ok": False, "error": "cannot arm: the daemon is stopping"}
-                return {"ok": True, "state": sup.state_name, "changed": False}
-            return {"ok": True, "state": sup.state_name}
-        if cmd == "reset":
-            if not sup.reset():
-                return {"ok": True, "state": sup.state_name, "changed": False}
-            if self.state_dir is not None:
-                faultlatch.clear(self.state_dir)
-            self.work.step.reset(self.clock())
-            self.changes.state_seen()
-            return {"ok": True, "state": sup.state_name}
-        return {"ok": False, "error": f"unknown command {cmd!r}"}
+        self.control.stop.request("gpcd stop")
+        return {"ok": True, "pid": os.getpid(), "state": sup.state_name,
+                "fault_reason": sup.fault_reason}
+
+    def _arm(self) -> dict[str, Any]:
+        sup = self.supervisor
+        if sup.state == FAULT:
+            return {"ok": False, "error": f"in fault ({sup.fault_reason}): gpcd reset first"}
+        if not sup.arm():
+            if sup.state == STOPPING:
+                return {"ok": False, "error": "cannot arm: the daemon is stopping"}
+            return {"ok": True, "state": sup.state_name, "changed": False}
+        return {"ok": True, "state": sup.state_name}
+
+    def _reset(self) -> dict[str, Any]:
+        sup = self.supervisor
+        if not sup.reset():
+            return {"ok": True, "state": sup.state_name, "changed": False}
+        if self.state_dir is not None:
+            faultlatch.clear(self.state_dir)
+        self.work.step.reset(self.clock())
+        self.changes.state_seen()
+        return {"ok": True, "state": sup.state_name}
 
     def status(self) -> dict[str, Any]:
         """The report of ``gpcd status --json`` (DESIGN.md's keys, and more)."""
