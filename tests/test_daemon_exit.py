@@ -163,3 +163,20 @@ def test_a_driver_close_that_raises_is_logged_and_the_exit_path_goes_on(
     assert not (tmp_path / "run" / PID_FILE).exists()
     assert not (tmp_path / "state" / RUNNING_FILE).exists()
     assert events[-1]["event"] == "stopped"
+
+
+def test_a_loop_that_raises_is_a_latched_fault_zeroed_before_the_closes(
+        tmp_path: Path, motor_swap: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A bug outside the guarded cycle and slack: the fault is latched and on disk, the motor
+    zeroed at once (then again by the drivers' exit), exit 3, the marker cleared."""
+    made = motor_swap(10**9, "ok")
+
+    class Broken(daemon.Loop):
+        def run(self, service: Any, first_deadline_ns: int | None = None) -> None:
+            raise RuntimeError("boom")
+
+    monkeypatch.setattr(daemon, "Loop", Broken)
+    assert daemon.run(make_config(tmp_path), daemon.Options(duration_s=0.3)) == 3
+    assert faultlatch.load(tmp_path / "state") == "internal error: RuntimeError('boom')"
+    assert made[0].zeros == 3  # at open, after the failure, on the way out
+    assert not (tmp_path / "state" / RUNNING_FILE).exists()
