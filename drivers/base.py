@@ -105,6 +105,19 @@ class ConfigLike(Protocol):
         """Has ``spec(role) -> DriverSpec``."""
 
 
+class TrueState(Protocol):
+    """The true state of a simulated plant, for the telemetry's ``*_true`` columns."""
+
+    @property
+    def theta1(self) -> float: ...  # [rad]
+
+    @property
+    def theta1_dot(self) -> float: ...  # [rad/s]
+
+    @property
+    def theta2_dot(self) -> float: ...  # [rad/s]
+
+
 @dataclass
 class DriverContext:
     """What a driver may use when built, and nothing of the config beyond it.
@@ -214,6 +227,12 @@ class Inclinometer(Sensor):
     """The body angle θ1 [rad] from the vertical."""
 
     role = "inclinometer"
+
+    @property
+    def truth(self) -> TrueState | None:
+        """The true state behind the readings where a simulated plant knows it (``kind: sim``);
+        None on a real rig. The telemetry has true-state columns only when this is not None."""
+        return None
 
 
 class WheelEncoder(Sensor):

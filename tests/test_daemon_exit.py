@@ -15,8 +15,8 @@ from drivers.base import DriverContext
 from drivers.registry import Drivers, build_all
 from gpcd.config import Config, from_mapping
 from gpcd.runtime import daemon, faultlatch, logs
-from gpcd.runtime.paths import RUNNING_FILE
-from sim.drivers import SimMotor
+from gpcd.runtime.paths import PID_FILE, RUNNING_FILE
+from sim.drivers import SimEncoder, SimMotor
 
 
 def make_config(tmp: Path, **sections: Any) -> Config:
@@ -132,10 +132,51 @@ def test_status_says_dry_run_and_each_drivers_warning(tmp_path: Path,
                                                       monkeypatch: pytest.MonkeyPatch) -> None:
     h = Harness(tmp_path)
     h.cycles(3)
-    status = h.service.handle({"cmd": "status"})
+    status = h.requests.handle({"cmd": "status"})
     assert status["dry_run"] is False
     assert {d["warning"] for d in status["drivers"].values()} == {None}
     monkeypatch.setattr(type(h.drivers.encoder), "warning",
                         property(lambda self: "CAN bus can0 is error-passive"))
-    status = json.loads(json.dumps(h.service.handle({"cmd": "status"})))
+    status = json.loads(json.dumps(h.requests.handle({"cmd": "status"})))
     assert status["drivers"]["encoder"]["warning"] == "CAN bus can0 is error-passive"
+
+
+def test_a_driver_close_that_raises_is_logged_and_the_exit_path_goes_on(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """An error out of the drivers' exit (a close that raised: a driver bug) does not skip the
+    rest of the shutdown: pid file released, marker settled, the error in the log. The zero
+    cannot then be told to have gone out, so it counts as not confirmed: exit 3, latched."""
+    def broken_close(self: Any) -> None:
+        raise OSError(5, "Input/output error")
+
+    monkeypatch.setattr(SimEncoder, "close", broken_close)
+    log = tmp_path / "log.jsonl"
+    with open(log, "w") as sink:
+        logs.configure(sink, json_lines=True)
+        status = daemon.run(make_config(tmp_path), daemon.Options(duration_s=0.2))
+    logs.configure(open("/dev/null", "w"), json_lines=True)  # noqa: SIM115
+    events = [json.loads(line) for line in log.read_text().splitlines()]
+    failed = [e for e in events if e["event"] == "drivers close failed"]
+    assert len(failed) == 1 and "Input/output error" in failed[0]["error"]
+    assert status == 3
+    assert "motor not zeroed at stop" in (faultlatch.load(tmp_path / "state") or "")
+    assert not (tmp_path / "run" / PID_FILE).exists()
+    assert not (tmp_path / "state" / RUNNING_FILE).exists()
+    assert events[-1]["event"] == "stopped"
+
+
+def test_a_loop_that_raises_is_a_latched_fault_zeroed_before_the_closes(
+        tmp_path: Path, motor_swap: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A bug outside the guarded cycle and slack: the fault is latched and on disk, the motor
+    zeroed at once (then again by the drivers' exit), exit 3, the marker cleared."""
+    made = motor_swap(10**9, "ok")
+
+    class Broken(daemon.Loop):
+        def run(self, service: Any, first_deadline_ns: int | None = None) -> None:
+            raise RuntimeError("boom")
+
+    monkeypatch.setattr(daemon, "Loop", Broken)
+    assert daemon.run(make_config(tmp_path), daemon.Options(duration_s=0.3)) == 3
+    assert faultlatch.load(tmp_path / "state") == "internal error: RuntimeError('boom')"
+    assert made[0].zeros == 3  # at open, after the failure, on the way out
+    assert not (tmp_path / "state" / RUNNING_FILE).exists()
