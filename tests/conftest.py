@@ -34,7 +34,7 @@ INTEGRATION: dict[str, frozenset[str]] = {
     "test_packaging.py": EVERY_TEST,
     "test_timing.py": frozenset({"test_daemon_holds_1khz_with_every_cycle_in_telemetry"}),
     "test_bench.py": frozenset({"test_a_real_bench_reports_progress_on_stderr_and_json_on_stdout"}),
-    "test_cli_core.py": frozenset({
+    "test_cli.py": frozenset({
         "test_a_reader_gone_away_ends_quietly",
         "test_config_show_prints_the_packaged_file_outside_a_checkout",
         "test_control_commands_import_no_numerics_sim_or_drivers",
@@ -54,7 +54,7 @@ INTEGRATION: dict[str, frozenset[str]] = {
         "test_the_config_imports_no_driver",
         "test_the_daemon_writes_a_relative_telemetry_path_beside_its_config",
     }),
-    "test_control.py": frozenset({
+    "test_control_socket.py": frozenset({
         "test_a_socket_we_cannot_reach_is_permission_denied_not_no_daemon",
         "test_peer_credentials_decide",
     }),

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from test_daemon_service import Harness
+from test_service import Harness
 
 from drivers.base import DriverContext
 from drivers.registry import Drivers, build_all
