@@ -97,6 +97,18 @@ def _ask_as(uid: int, gid: int, groups: list[int]) -> str:
     os.chmod(server.path, 0o666)
     stop = threading.Event()
     thread = serve_in_background(server, stop)
+    answer = _status_from_child(server.path, uid, gid, groups)
+    stop.set()
+    thread.join()
+    server.close()
+    shutil.rmtree(folder)
+    return answer
+
+
+def _status_from_child(path: Path, uid: int, gid: int, groups: list[int],
+                       timeout_s: float = 3.0) -> str:
+    """What a child process with these credentials is told when it asks ``path`` for status:
+    the answer's repr, or the error's class and text."""
     read_fd, write_fd = os.pipe()
     pid = os.fork()
     if pid == 0:
@@ -106,7 +118,7 @@ def _ask_as(uid: int, gid: int, groups: list[int]) -> str:
             os.setgid(gid)
             os.setuid(uid)
             try:
-                said = repr(request(server.path, "status"))
+                said = repr(request(path, "status", timeout_s=timeout_s))
             except ControlError as exc:
                 said = f"{exc.__class__.__name__}: {exc}"
             os.write(write_fd, said.encode())
@@ -116,10 +128,6 @@ def _ask_as(uid: int, gid: int, groups: list[int]) -> str:
     with os.fdopen(read_fd) as f:
         answer = f.read()
     os.waitpid(pid, 0)
-    stop.set()
-    thread.join()
-    server.close()
-    shutil.rmtree(folder)
     return answer
 
 
@@ -364,25 +372,7 @@ def test_a_socket_we_cannot_reach_is_permission_denied_not_no_daemon(tmp_path: P
     folder = Path(tempfile.mkdtemp(prefix="gpcd-perm-"))
     server = ControlServer(folder / "control.sock", echo)  # 0660 root:root
     os.chmod(folder, 0o755)
-    read_fd, write_fd = os.pipe()
-    pid = os.fork()
-    if pid == 0:
-        os.close(read_fd)
-        try:
-            os.setgroups([])
-            os.setgid(65534)
-            os.setuid(65534)
-            try:
-                said = repr(request(server.path, "status", timeout_s=1.0))
-            except ControlError as exc:
-                said = f"{exc.__class__.__name__}: {exc}"
-            os.write(write_fd, said.encode())
-        finally:
-            os._exit(0)
-    os.close(write_fd)
-    with os.fdopen(read_fd) as f:
-        said = f.read()
-    os.waitpid(pid, 0)
+    said = _status_from_child(server.path, 65534, 65534, [], timeout_s=1.0)
     server.close()
     shutil.rmtree(folder)
     assert said.startswith("PermissionDenied: permission denied"), said
