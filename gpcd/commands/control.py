@@ -183,14 +183,7 @@ def arm(args: argparse.Namespace) -> int:
         answer = _ask(target(args), "arm")
     except NoDaemon as exc:
         raise RuntimeFailure(str(exc)) from None
-    changed = answer.get("changed", True)
-    if args.json:
-        print_json({"state": answer["state"], "changed": changed})
-    elif changed:
-        print(f"armed: {answer['state']}")
-    else:
-        print(f"already armed: {answer['state']}")
-    return EXIT_OK
+    return _report_change(args, answer, "armed", "already armed")
 
 
 def reset(args: argparse.Namespace) -> int:
@@ -211,11 +204,19 @@ def reset(args: argparse.Namespace) -> int:
         else:
             print(f"no daemon running and no fault latched in {where.state}")
         return EXIT_OK
+    return _report_change(args, answer, "fault cleared", "nothing to reset",
+                          then=" (gpcd arm to engage again)")
+
+
+def _report_change(args: argparse.Namespace, answer: dict[str, Any], done: str, already: str,
+                   then: str = "") -> int:
+    """Print an idempotent command's answer: what it changed, or that nothing needed to; exit 0
+    either way (the daemon says ``changed: false`` for a no-op)."""
     changed = answer.get("changed", True)
     if args.json:
         print_json({"state": answer["state"], "changed": changed})
     elif changed:
-        print(f"fault cleared: {answer['state']} (gpcd arm to engage again)")
+        print(f"{done}: {answer['state']}{then}")
     else:
-        print(f"nothing to reset: {answer['state']}")
+        print(f"{already}: {answer['state']}")
     return EXIT_OK
