@@ -54,6 +54,7 @@ class IioDac(MotorOutput):
         self.zero_mv = 0.0
         self.mv_per_volt = 1000.0 / amplifier_gain
         self.fd = -1
+        self.last_write_failed = False
         self.writes = 0
         self.last_raw = 0
 
@@ -147,14 +148,17 @@ class IioDac(MotorOutput):
         return raw_for_millivolts(mv, self.scale, self.offset, self.lo, self.hi)  # type: ignore[arg-type]
 
     def _write_raw(self, raw: int) -> None:
-        if self.fd < 0:
+        if self.fd < 0:  # not open: nothing reaches the DAC
+            self.last_write_failed = True
             return
         try:
             os.pwrite(self.fd, b"%d\n" % raw, 0)
         except OSError as exc:
             if self.fault_reason is None:
                 self.fault_reason = f"motor {self.path} lost: {exc.strerror}"
+            self.last_write_failed = True
             return
+        self.last_write_failed = False
         self.last_raw = raw
         self.writes += 1
 
@@ -163,6 +167,12 @@ class IioDac(MotorOutput):
 
     def zero(self) -> None:
         self._write_raw(self.zero_raw)
+
+    @property
+    def zero_failed(self) -> bool:
+        """The last write (the zero, on an exit path) did not reach the DAC; a transient error
+        before it, which stays in :attr:`fault_reason`, does not count."""
+        return self.last_write_failed
 
     def counters(self) -> dict[str, int]:
         return {"writes": self.writes, "raw": self.last_raw}

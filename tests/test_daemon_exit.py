@@ -143,9 +143,9 @@ def test_status_says_dry_run_and_each_drivers_warning(tmp_path: Path,
 
 def test_a_driver_close_that_raises_is_logged_and_the_exit_path_goes_on(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """An error out of the drivers' exit (a close that raised: a driver bug) does not skip the
-    rest of the shutdown: pid file released, marker settled, the error in the log. The zero
-    cannot then be told to have gone out, so it counts as not confirmed: exit 3, latched."""
+    """An error out of a sensor's close (a driver bug) does not skip the rest of the shutdown:
+    pid file released, marker settled, the error in the log. The motor's zero ran first and went
+    out, so it is no failed zero: exit 0, nothing latched."""
     def broken_close(self: Any) -> None:
         raise OSError(5, "Input/output error")
 
@@ -158,8 +158,8 @@ def test_a_driver_close_that_raises_is_logged_and_the_exit_path_goes_on(
     events = [json.loads(line) for line in log.read_text().splitlines()]
     failed = [e for e in events if e["event"] == "drivers close failed"]
     assert len(failed) == 1 and "Input/output error" in failed[0]["error"]
-    assert status == 3
-    assert "motor not zeroed at stop" in (faultlatch.load(tmp_path / "state") or "")
+    assert status == 0
+    assert faultlatch.load(tmp_path / "state") is None
     assert not (tmp_path / "run" / PID_FILE).exists()
     assert not (tmp_path / "state" / RUNNING_FILE).exists()
     assert events[-1]["event"] == "stopped"
@@ -178,5 +178,95 @@ def test_a_loop_that_raises_is_a_latched_fault_zeroed_before_the_closes(
     monkeypatch.setattr(daemon, "Loop", Broken)
     assert daemon.run(make_config(tmp_path), daemon.Options(duration_s=0.3)) == 3
     assert faultlatch.load(tmp_path / "state") == "internal error: RuntimeError('boom')"
-    assert made[0].zeros == 3  # at open, after the failure, on the way out
+    assert made[0].zeros == 4  # at open, after the failure, first on the way out, drivers exit
     assert not (tmp_path / "state" / RUNNING_FILE).exists()
+
+
+def test_the_motor_is_zeroed_before_the_telemetry_is_closed(
+        tmp_path: Path, motor_swap: Any, monkeypatch: pytest.MonkeyPatch) -> None:
+    """On the way out the motor's zero (a synchronous drive's SYNC with it) comes first, not
+    after a telemetry close that may take its time on a slow card."""
+    from gpcd.runtime import telemetry
+
+    made = motor_swap(10**9, "ok")
+    order: list[str] = []
+    close = telemetry.CsvWriter.close
+
+    def noted_close(self: Any) -> None:
+        order.append(f"telemetry close after {made[0].zeros} zeros")
+        close(self)
+
+    monkeypatch.setattr(telemetry.CsvWriter, "close", noted_close)
+    cfg = make_config(tmp_path, runtime={
+        "runtime_dir": str(tmp_path / "run"), "state_dir": str(tmp_path / "state"),
+        "realtime": {"enabled": False}, "telemetry": {"path": str(tmp_path / "t.csv")}})
+    assert daemon.run(cfg, daemon.Options(duration_s=0.1)) == 0
+    assert order == ["telemetry close after 2 zeros"]  # the one at open, the one on the way out
+
+
+def test_a_fault_raised_in_the_last_slice_is_persisted(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The slack raises after the stop (a plug-in's warning property, say): the fault is on disk
+    before the exit reports 3, and the next start finds it."""
+    stop_asked = {"yes": False}
+
+    def warning(self: Any) -> str | None:
+        if stop_asked["yes"]:
+            raise RuntimeError("a plug-in's bug")
+        return None
+
+    monkeypatch.setattr(SimEncoder, "warning", property(warning))
+    real = daemon.StopRequest.request
+
+    def request(self: Any, why: str) -> None:
+        stop_asked["yes"] = True
+        real(self, why)
+
+    monkeypatch.setattr(daemon.StopRequest, "request", request)
+    logs.configure(open("/dev/null", "w"), json_lines=True)  # noqa: SIM115
+    assert daemon.run(make_config(tmp_path), daemon.Options(duration_s=0.1)) == 3
+    assert "a plug-in's bug" in (faultlatch.load(tmp_path / "state") or "")
+
+
+def test_a_reset_whose_latch_cannot_be_cleared_keeps_the_fault(tmp_path: Path,
+                                                                monkeypatch: pytest.MonkeyPatch
+                                                                ) -> None:
+    """The disk first: a latch that stays on disk keeps the daemon in its fault, said in one
+    line with no Python class name."""
+    h = Harness(tmp_path)
+    h.supervisor.latch("tilt 40.0 deg beyond 35.0")
+
+    def refuse(state_dir: Path) -> bool:
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(faultlatch, "clear", refuse)
+    answer = h.requests.handle({"cmd": "reset"})
+    assert answer["ok"] is False and "cannot be cleared: Permission denied" in answer["error"]
+    assert "PermissionError" not in answer["error"]
+    assert h.supervisor.state_name == "fault"
+
+
+def test_an_internal_error_is_on_disk_before_it_is_logged(tmp_path: Path,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """Issue 8 item 21's order for a bug in the cycle too: a log line that stalls or a watchdog
+    abort while it is written must find the real reason in the latch, not an unclean end."""
+    h = Harness(tmp_path)
+    seen: list[str | None] = []
+
+    class Probe:
+        def __getattr__(self, level: str) -> Any:
+            def record(event: str, **fields: Any) -> None:
+                if event == "internal error":
+                    seen.append(faultlatch.load(h.state_dir))
+            return record
+
+    h.service.scheduler.log = Probe()
+    h.service.scheduler.changes.log = Probe()
+    h.cycles(3)
+
+    def broken(wake_ns: int) -> None:
+        raise RuntimeError("a bug in the step")
+
+    monkeypatch.setattr(h.service.control.work, "control", broken)
+    h.cycles(1)
+    assert seen and "a bug in the step" in (seen[0] or "")

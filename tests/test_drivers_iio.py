@@ -158,6 +158,45 @@ def test_open_failures_and_option_errors(tmp_path: Path) -> None:
         assert info.value.key == f"drivers.motor.{key}"
 
 
+def test_a_zero_after_a_transient_error_is_no_failed_zero(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """One EIO stays the driver's fault, but the zero written after it did reach the DAC: only a
+    zero that failed is reported as failed (the daemon's exit status and latch go by it)."""
+    path = iio_dir(tmp_path, {"out_voltage1_scale": "1", "out_voltage1_offset": "-2048"})
+    with dac(path) as drv:
+        real = os.pwrite
+
+        def once(fd: int, data: bytes, offset: int) -> int:
+            monkeypatch.setattr(os, "pwrite", real)
+            raise OSError(errno.EIO, os.strerror(errno.EIO))
+
+        monkeypatch.setattr(os, "pwrite", once)
+        drv.write(0.1)
+        assert drv.fault_reason is not None and drv.zero_failed
+        drv.zero()
+        assert drv.fault_reason is not None and not drv.zero_failed
+        assert raw_of(path) == 2048
+
+
+def test_gpcd_zero_fails_when_the_zero_did_not_go_out(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+        ) -> None:
+    """ExecStopPost's zero is judged by zero_failed, not by a sticky fault reason alone."""
+    from gpcd.cli import main as gpcd_main
+
+    path = iio_dir(tmp_path, {"out_voltage1_scale": "1", "out_voltage1_offset": "-2048"})
+    config = tmp_path / "rig.yaml"
+    config.write_text(f"""
+drivers:
+  inclinometer: {{kind: serial, port: /dev/ttyNOPE0}}
+  encoder: {{kind: counter, path: {tmp_path / "count"}}}
+  motor: {{kind: iio-dac, path: "{path}"}}
+""")
+    monkeypatch.setattr(IioDac, "zero_failed", property(lambda self: True))
+    assert gpcd_main(["zero", "--config", str(config)]) == 1
+    assert "motor not zeroed" in capsys.readouterr().err
+
+
 def test_gpcd_zero_writes_the_zero_code_without_a_daemon(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """systemd's ExecStopPost (after a SIGKILL) through this driver: 0 V, not raw 0."""

@@ -76,7 +76,10 @@ def _detach(config: Config, options: daemon.Options) -> int:
     ready_fd = [write_fd]
 
     def ready() -> None:
-        os.write(ready_fd[0], f"ready {os.getpid()}\n".encode())
+        try:  # a parent gone before the loop ran (Ctrl-C at start-up) is no fault of the daemon
+            os.write(ready_fd[0], f"ready {os.getpid()}\n".encode())
+        except OSError:
+            pass
         os.close(ready_fd[0])
         ready_fd[0] = -1
 

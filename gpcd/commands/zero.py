@@ -45,9 +45,9 @@ def main(args: argparse.Namespace) -> int:
                                     DriverContext.from_config(config, time.monotonic_ns)))
     with opened(motor=motor):
         pass  # opened() writes the zero on the way in and again on the way out
-    # drivers never raise from write(): a failed write shows as the driver's fault
-    if motor.fault_reason is not None:
-        raise RuntimeFailure(f"motor not zeroed: {motor.fault_reason}")
+    # drivers never raise from write(): a zero that did not go out is the driver's zero_failed
+    if motor.zero_failed:
+        raise RuntimeFailure(f"motor not zeroed: {motor.fault_reason or 'the write failed'}")
     kind = config.drivers.motor.kind
     if args.json:
         print_json({"motor": kind, "zeroed": True, "forced": bool(args.force)})

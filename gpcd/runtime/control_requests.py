@@ -88,10 +88,15 @@ class ControlRequests:
 
     def _reset(self) -> dict[str, Any]:
         sup = self.supervisor
-        if not sup.reset():
+        if sup.state != FAULT:
             return {"ok": True, "state": sup.state_name, "changed": False}
-        if self.state_dir is not None:
-            faultlatch.clear(self.state_dir)
+        if self.state_dir is not None:  # the disk first: a latch that stays must keep the fault
+            try:
+                faultlatch.clear(self.state_dir)
+            except OSError as exc:
+                return {"ok": False, "error": f"the fault latch in {self.state_dir} cannot be "
+                                              f"cleared: {exc.strerror or exc}"}
+        sup.reset()
         self.work.step.reset(self.clock())
         self.changes.state_seen()
         return {"ok": True, "state": sup.state_name}

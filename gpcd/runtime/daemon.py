@@ -134,6 +134,9 @@ class _Daemon:
         self.supervisor: Supervisor | None = None
         self.service: DaemonService | None = None
         self.status = EXIT_FAULT
+        self.phase = "start"
+        """Where a zero that did not go out happened: "start" or "stop", for the latch."""
+        self.zero_raised = False
         self.marked = False
         self.unsaved = False
         """A latch that should be on disk is not: keep the running marker."""
@@ -190,6 +193,13 @@ class _Daemon:
         stack.callback(attempt, log, "realtime release", lambda: rt.release(report))
         for warning in report.warnings:
             log.warning("realtime", detail=warning)
+        # pushed last, so it runs first on the way out: the motor's zero (and a synchronous
+        # drive's SYNC after it) before telemetry, socket and real-time settings are released
+        stack.callback(self._zero_first)
+        self.phase = "stop"
+
+    def _zero_first(self) -> None:
+        self.zero_raised = not attempt(self.log, "motor zero", self.drivers.motor.zero)
 
     def run(self) -> None:
         """The loop until a stop; a bug outside the guarded cycle and slack is a fault."""
@@ -206,6 +216,14 @@ class _Daemon:
             self.unsaved |= not attempt(self.log, "fault latch", lambda: faultlatch.persist(
                 self.state, sup.fault_reason or "internal error"))
             self.log.error("internal error", error=repr(exc), exc_info=exc)
+        if service is not None:
+            # a fault latched in the last slice (the slack raised after the stop) has not been
+            # seen by the change log: persist it before the exit path reports it
+            attempt(self.log, "fault latch", service.scheduler.changes.check_state)
+            failure = service.control.failure
+            if failure is not None and not service.scheduler.failure_logged:
+                service.scheduler.failure_logged = True
+                self.log.error("internal error", error=repr(failure), exc_info=failure)
         self.status = EXIT_FAULT if sup.state == FAULT else EXIT_OK
 
     def shutdown(self) -> None:
@@ -214,11 +232,13 @@ class _Daemon:
         # drivers report a failed write instead of raising: the torque may not be 0. A driver
         # that knows its sticky fault (a lost heartbeat) spared the zero says so through
         # zero_failed, and the latch keeps that fault's reason alone
-        if self.drivers_exit.entered and (self.drivers_exit.failed or motor.zero_failed):
+        # (a sensor's close that raised is logged by the drivers' exit, and is no failed zero)
+        if self.drivers_exit.entered and (self.zero_raised or motor.zero_failed):
             earlier = self.supervisor.fault_reason if self.supervisor is not None else None
             why = motor.fault_reason or "the write failed"
-            reason = (f"motor not zeroed at stop: {why}" if earlier is None
-                      else f"{earlier}; then the motor was not zeroed at stop: {why}")
+            at = self.phase
+            reason = (f"motor not zeroed at {at}: {why}" if earlier is None
+                      else f"{earlier}; then the motor was not zeroed at {at}: {why}")
             self.unsaved |= not attempt(log, "fault latch",
                                         lambda: faultlatch.persist(self.state, reason))
             log.error("motor not zeroed", reason=why)

@@ -139,8 +139,7 @@ class ChangeLog:
         keeps the running marker, so the next start assumes the worst."""
 
     def check(self) -> None:
-        if self.supervisor.state != self.last_state:
-            self._state_changed()
+        self.check_state()
         warnings = self.warnings
         for i, d in enumerate(self.drivers):
             w = d.warning
@@ -150,6 +149,11 @@ class ChangeLog:
                 else:
                     self.log.warning("driver warning", role=d.role, warning=w)
                 warnings[i] = w
+
+    def check_state(self) -> None:
+        """Log a change of state; a fault is persisted first."""
+        if self.supervisor.state != self.last_state:
+            self._state_changed()
 
     def state_seen(self) -> None:
         """The present state needs no event (a reset, which the operator asked for)."""
@@ -212,11 +216,11 @@ class SlackScheduler:
         if not self.ready:
             self._ready()
         self.notifier.tick(now)
+        self.changes.check()  # a latched fault goes to disk before anything is logged of it
         failure = self.control.failure
         if failure is not None and not self.failure_logged:
             self.failure_logged = True
             self.log.error("internal error", error=repr(failure), exc_info=failure)
-        self.changes.check()
         if self.end_ns is not None and now >= self.end_ns:
             self.stop.request("duration reached")
         if self.stop.reason is not None and not self.stop_announced:
