@@ -21,7 +21,7 @@ from gpcd.errors import GpcdError
 
 if TYPE_CHECKING:
     from gpcd.configreader import Section
-    from gpcd.model import PlantParams
+    from gpcd.model import PlantModel
 
 D = TypeVar("D", bound="Driver")
 
@@ -92,7 +92,7 @@ class ConfigLike(Protocol):
     def source(self) -> str: ...
 
     @property
-    def plant(self) -> PlantParams: ...
+    def sim_plant(self) -> PlantModel: ...
 
     @property
     def motor(self) -> MotorSettings: ...
@@ -123,15 +123,15 @@ class DriverContext:
     """What a driver may use when built, and nothing of the config beyond it.
 
     ``specs`` are the three roles' sections (a CAN motor built alone looks up whether the
-    encoder produces SYNC); ``sim`` and ``plant`` the config's ``sim:`` and ``plant:`` sections,
-    read by the sim drivers only; ``shared`` holds state of a family of drivers (the sim
-    drivers' one plant, the CAN drivers' links)."""
+    encoder produces SYNC); ``sim`` the config's ``sim:`` section and ``plant`` the plant it
+    simulates (``sim.plant``, else ``plant``), read by the sim drivers only; ``shared`` holds
+    state of a family of drivers (the sim drivers' one plant, the CAN drivers' links)."""
 
     clock: Clock
     motor: MotorSettings
     source: str
     specs: Mapping[str, DriverSpec]
-    plant: PlantParams
+    plant: PlantModel
     sim: Any
     shared: dict[str, Any] = field(default_factory=dict)
 
@@ -141,7 +141,7 @@ class DriverContext:
         """The context of ``config``'s drivers on ``clock`` (``shared`` to share it further)."""
         return cls(clock=clock, motor=config.motor, source=config.source,
                    specs={role: config.drivers.spec(role) for role in ROLES},
-                   plant=config.plant, sim=config.sim,
+                   plant=config.sim_plant, sim=config.sim,
                    shared={} if shared is None else shared)
 
 

@@ -19,7 +19,7 @@ from scipy.linalg import solve_discrete_are
 
 from drivers.base import Sample
 from gpcd.config import EstimatorConfig
-from gpcd.model import PlantParams, continuous_model, discretize
+from gpcd.model import PlantModel, continuous_model, discretize
 
 
 class DifferenceChannel:
@@ -159,7 +159,7 @@ class KalmanDesign:
     covariance: np.ndarray
 
 
-def kalman_design(plant: PlantParams, period_s: float, process_noise_nm: float,
+def kalman_design(plant: PlantModel, period_s: float, process_noise_nm: float,
                   inclinometer_noise_rad: float, encoder_noise_rad: float) -> KalmanDesign:
     """The filter for the nominal plant at ``period_s`` [s] (eqs 2–3 with θ2 appended).
 
@@ -299,7 +299,7 @@ class Estimator(Protocol):
     def wheel_stamp_ns(self) -> int: ...
 
 
-def make_estimator(plant: PlantParams, period_s: float, cfg: EstimatorConfig) -> Estimator:
+def make_estimator(plant: PlantModel, period_s: float, cfg: EstimatorConfig) -> Estimator:
     """The estimator ``cfg.kind`` for the nominal ``plant`` at the control period [s]."""
     if cfg.kind == "filtered":
         return FilteredEstimator(cfg.cutoff_hz)

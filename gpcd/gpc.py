@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gpcd.errors import GpcdError
-from gpcd.model import PlantParams, discrete_model
+from gpcd.model import PlantModel, discrete_model
 
 STATE_NAMES = ("theta1", "theta1_dot", "theta2_dot", "u_prev")
 
@@ -79,7 +79,7 @@ def spectral_radius(a: np.ndarray, b: np.ndarray, k: np.ndarray) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(a - b @ k))))
 
 
-def compute_gain(plant: PlantParams, period_s: float, horizon: int, lambda_: float,
+def compute_gain(plant: PlantModel, period_s: float, horizon: int, lambda_: float,
                  terminal_weight: tuple[float, ...] = (1.0, 1.0, 1.0)) -> Gain:
     """K of eq (13) for the nominal plant; refuses a gain whose closed loop is not stable."""
     a_e, b_e, c_e = extended_model(*discrete_model(plant, period_s))

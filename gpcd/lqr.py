@@ -12,7 +12,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from gpcd.gpc import Gain, UnstableGainError, extended_model, spectral_radius, terminal_matrix
-from gpcd.model import PlantParams, discrete_model
+from gpcd.model import PlantModel, discrete_model
 
 
 def stage_weight(c_e: np.ndarray, terminal_weight: tuple[float, ...]) -> np.ndarray:
@@ -28,7 +28,7 @@ def dlqr(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: float) -> np.ndarray:
     return np.linalg.solve(rr + b.T @ p @ b, b.T @ p @ a)
 
 
-def compute_lqr_gain(plant: PlantParams, period_s: float, lambda_: float,
+def compute_lqr_gain(plant: PlantModel, period_s: float, lambda_: float,
                      terminal_weight: tuple[float, ...] = (1.0, 1.0, 1.0)) -> Gain:
     """The LQR gain for the nominal plant at ``period_s`` [s]; ``horizon`` 0 marks it infinite.
 

@@ -44,8 +44,33 @@ class PlantParams:
         """√(m̄l g / I) [rad/s], the open-loop unstable pole of eq (2)."""
         return math.sqrt(self.ml * self.g / self.inertia)
 
+    def lumped(self) -> LumpedPlant:
+        """The three numbers eq (1) depends on, with g."""
+        return LumpedPlant(ml=self.ml, inertia=self.inertia, i2=self.i2, g=self.g)
 
-def continuous_model(p: PlantParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+
+@dataclass(frozen=True)
+class LumpedPlant:
+    """The plant as eq (1) sees it: m̄l [kg m], I about the pivot [kg m²], the wheel's i2
+    [kg m²] and g [m/s²] — what ``gpcd identify`` finds, with no masses or lengths behind it.
+    Defaults: Table 1's."""
+
+    ml: float = PlantParams().ml
+    inertia: float = PlantParams().inertia
+    i2: float = PlantParams().i2
+    g: float = PlantParams().g
+
+    @property
+    def unstable_pole(self) -> float:
+        """√(m̄l g / I) [rad/s], the open-loop unstable pole of eq (2)."""
+        return math.sqrt(self.ml * self.g / self.inertia)
+
+
+PlantModel = PlantParams | LumpedPlant
+"""Either form of the plant: everything downstream reads ``ml``, ``inertia``, ``i2``, ``g``."""
+
+
+def continuous_model(p: PlantModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Eq (2), corrected: A_c (3×3), B_c (3×1), C_c (1×3) for x_c = [θ1, θ̇1, θ̇2], u = C2 [N m]."""
     import numpy as np
 
@@ -74,7 +99,7 @@ def discretize(a_c: np.ndarray, b_c: np.ndarray, period_s: float) -> tuple[np.nd
     return phi[:n, :n], phi[:n, n:]
 
 
-def discrete_model(p: PlantParams, period_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def discrete_model(p: PlantModel, period_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """A_d, B_d, C_d of eq (3) at sampling period ``period_s`` [s]."""
     a_c, b_c, c_c = continuous_model(p)
     a_d, b_d = discretize(a_c, b_c, period_s)

@@ -98,7 +98,7 @@ class Body:
 
     def __init__(self, config: Config, options: EmulatorOptions) -> None:
         self.options = options
-        self.plant = Plant(config.plant, inertia_error=options.inertia_error,
+        self.plant = Plant(config.sim_plant, inertia_error=options.inertia_error,
                            torque_limit_nm=config.motor.torque_limit_nm,
                            max_step_s=config.sim.max_step_s, external_torque=self._external)
         tilt = options.initial_tilt_deg if options.hold_deg is None else options.hold_deg

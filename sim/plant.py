@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from gpcd.model import PlantParams
+from gpcd.model import PlantModel
 
 ExternalTorque = Callable[[float], float]
 """C1(t): the external torque on the body [N m] at plant time t [s]."""
@@ -25,7 +25,7 @@ class Plant:
     the RK4 sub-step, so any interval is integrated in ceil(dt / max_step_s) equal sub-steps.
     """
 
-    def __init__(self, params: PlantParams, *, inertia_error: float = 0.0,
+    def __init__(self, params: PlantModel, *, inertia_error: float = 0.0,
                  torque_limit_nm: float = math.inf, max_step_s: float = 1e-3,
                  external_torque: ExternalTorque | None = None) -> None:
         if max_step_s <= 0:

@@ -16,7 +16,7 @@ import math
 
 from drivers.base import Clock, DriverContext
 from gpcd.config import SimConfig
-from gpcd.model import PlantParams
+from gpcd.model import PlantModel
 from sim.disturbances import schedule
 from sim.plant import Plant
 from sim.sensors import NEVER_NS, DriveSim, EncoderSim, InclinometerSim
@@ -28,7 +28,7 @@ class SimRig:
     """The plant of :mod:`sim.plant`, started at ``sim.initial_tilt_deg``, its clock, its
     disturbances and — with ``sim.sensors: realistic`` — its sensor and drive models."""
 
-    def __init__(self, plant: PlantParams, sim: SimConfig, torque_limit_nm: float,
+    def __init__(self, plant: PlantModel, sim: SimConfig, torque_limit_nm: float,
                  clock: Clock) -> None:
         self.clock = clock
         realistic = sim.sensors == "realistic"

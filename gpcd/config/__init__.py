@@ -37,7 +37,7 @@ from gpcd.config.sim import (
     read_sim,
 )
 from gpcd.configreader import MAX_CONFIG_BYTES, ConfigError, Section, YamlLimit, load_yaml
-from gpcd.model import PlantParams
+from gpcd.model import PlantModel, PlantParams
 
 __all__ = [
     "DEFAULT_CONFIG", "ROLES", "Config", "ControllerConfig", "Disturbance", "DriveModel",
@@ -53,7 +53,7 @@ DEFAULT_CONFIG = "sim.yaml"
 @dataclass(frozen=True)
 class Config:
     source: str = "<defaults>"
-    plant: PlantParams = PlantParams()
+    plant: PlantModel = PlantParams()
     controller: ControllerConfig = ControllerConfig()
     estimator: EstimatorConfig = EstimatorConfig()
     motor: MotorConfig = MotorConfig()
@@ -61,6 +61,11 @@ class Config:
     drivers: DriversConfig = DriversConfig()
     sim: SimConfig = SimConfig()
     runtime: RuntimeConfig = RuntimeConfig()
+
+    @property
+    def sim_plant(self) -> PlantModel:
+        """The plant the simulator runs: ``sim.plant``, else the design ``plant``."""
+        return self.plant if self.sim.plant is None else self.sim.plant
 
 
 _SECTIONS = ("plant", "controller", "estimator", "motor", "safety", "drivers", "sim", "runtime")

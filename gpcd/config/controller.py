@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from gpcd.configreader import Section
-from gpcd.model import PlantParams
+from gpcd.model import PlantModel
 
 CONTROLLER_KINDS = ("gpc", "lqr")
 MAX_HORIZON = 100_000
@@ -44,7 +44,7 @@ def read_controller(s: Section) -> ControllerConfig:
     )
 
 
-def check_pole_period(s: Section, plant: PlantParams, period_s: float) -> None:
+def check_pole_period(s: Section, plant: PlantModel, period_s: float) -> None:
     """Refuse a period the body diverges over by more than e^:data:`MAX_POLE_PERIOD`: the
     discretised model and the gain's recursion would overflow (and no loop could hold it)."""
     pole = plant.unstable_pole

@@ -1,12 +1,14 @@
-"""``sim``: the simulated rig: initial tilt, inertia error, sensors and their models, the
-disturbances of §5.2, the seed, the integration step and the default duration."""
+"""``sim``: the simulated rig: its own plant, initial tilt, inertia error, sensors and their
+models, the disturbances of §5.2, the seed, the integration step and the default duration."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import TypeVar
 
+from gpcd.config.plant import read_plant
 from gpcd.configreader import Section
+from gpcd.model import PlantModel
 
 SENSOR_KINDS = ("ideal", "realistic")
 DISTURBANCE_KINDS = ("impulse", "constant", "mass")
@@ -96,8 +98,11 @@ class SimConfig:
     """§4: the initial tilt [deg] and the inertia error ΔI of eq (14) as a fraction; §5.2's
     disturbances; the sensors (``ideal``: exact angles, stamped when polled; ``realistic``: the
     ``sensor_model``), their noise seeded by ``seed``; ``duration_s`` [s], what ``gpcd simulate``
-    runs when not given ``--duration``."""
+    runs when not given ``--duration``. ``plant``: the simulated plant's own parameters
+    (``sim.plant``, either form of ``plant``), None for the design ``plant`` — the gain is always
+    designed on ``plant``; ``inertia_error`` applies on top of this one."""
 
+    plant: PlantModel | None = None
     initial_tilt_deg: float = 18.0
     inertia_error: float = 0.0
     sensors: str = "ideal"
@@ -174,7 +179,12 @@ def read_sim(s: Section) -> SimConfig:
     """The ``sim`` section."""
     d = SimConfig()
     model = s.section("sensor_model")
+    plant = None
+    if s.has("plant"):
+        section = s.section("plant")
+        plant = _finished(section, read_plant(section))
     return SimConfig(
+        plant=plant,
         initial_tilt_deg=s.number("initial_tilt_deg", d.initial_tilt_deg,
                                   minval=-90.0, maxval=90.0),
         inertia_error=s.number("inertia_error", d.inertia_error, minval=-0.99, maxval=100.0),

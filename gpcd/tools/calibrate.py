@@ -30,7 +30,7 @@ from gpcd.config import Config, DriversConfig
 from gpcd.errors import UsageError
 from gpcd.gain import gain_for
 from gpcd.gpc import Gain
-from gpcd.model import PlantParams
+from gpcd.model import PlantModel
 from gpcd.tools.runs import read_run
 
 
@@ -84,7 +84,7 @@ def simulated_drift_per_degree(config: Config, duration_s: float = 20.0) -> floa
                             else c["theta2"][late], 1)[0])
 
 
-def estimate_bias(gain: Gain, plant: PlantParams, t_s: np.ndarray, theta2_rad: np.ndarray,
+def estimate_bias(gain: Gain, plant: PlantModel, t_s: np.ndarray, theta2_rad: np.ndarray,
                   u_nm: np.ndarray, *, current_offset_deg: float = 0.0, sign: int = 1,
                   drift_rad_s_per_deg: float | None = None) -> Calibration:
     """The bias from a steady stretch of a run: times [s], wheel angles [rad], torques [N m].
