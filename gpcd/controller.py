@@ -1,4 +1,4 @@
-"""The controller step: measured angles → estimate → law → clamp → safety verdict.
+"""The controller step: measured angles → estimate → law (+ excitation) → clamp → safety verdict.
 
 One step per control period, shared by ``gpcd simulate``, the daemon and the tests. It is pure
 and clock-free (time enters through the sample stamps and ``now_ns``) and creates no containers:
@@ -10,6 +10,7 @@ from __future__ import annotations
 from drivers.base import Sample
 from gpcd.config import Config
 from gpcd.estimator import Estimator, make_estimator
+from gpcd.excitation import Prbs
 from gpcd.gpc import Gain
 from gpcd.safety import RUNNING, Limits, Supervisor, check
 
@@ -21,13 +22,18 @@ class ControllerStep:
     command) describe the cycle; ``u_nm`` is also u(k−1) of the next step — the clamped value,
     or zero when not running, since that is what the wheel received. The supervisor engages only
     once the inclinometer has delivered an angle: before that θ1 reads 0 but is unknown.
+
+    With an ``excitation`` its value is added to the law's command while running — before the
+    clamp, so the sum is clamped and is the u(k−1) of the next step — and kept in
+    ``excitation_nm`` (zero in every other state).
     """
 
     __slots__ = ("k0", "k1", "k2", "k3", "torque_limit_nm", "estimator", "limits",
-                 "supervisor", "theta1", "theta1_dot", "theta2_dot", "u_nm", "measured")
+                 "supervisor", "theta1", "theta1_dot", "theta2_dot", "u_nm", "measured",
+                 "excitation", "excitation_nm")
 
     def __init__(self, gain: Gain, torque_limit_nm: float, estimator: Estimator,
-                 limits: Limits, supervisor: Supervisor) -> None:
+                 limits: Limits, supervisor: Supervisor, excitation: Prbs | None = None) -> None:
         self.k0, self.k1, self.k2, self.k3 = gain.K
         self.torque_limit_nm = torque_limit_nm
         self.estimator = estimator
@@ -36,12 +42,17 @@ class ControllerStep:
         self.theta1 = self.theta1_dot = self.theta2_dot = 0.0
         self.u_nm = 0.0
         self.measured = False
+        self.excitation = excitation
+        self.excitation_nm = 0.0
 
     def reset(self, now_ns: int) -> None:
         """Forget the estimator's history and the last command; sensors are timed from now."""
         self.estimator.reset(now_ns)
         self.u_nm = 0.0
         self.measured = False
+        self.excitation_nm = 0.0
+        if self.excitation is not None:
+            self.excitation.reset()
 
     def step(self, inclinometer: Sample | None, encoder: Sample | None, now_ns: int) -> float:
         """One cycle at time ``now_ns``: returns the torque to command [N m]."""
@@ -61,17 +72,24 @@ class ControllerStep:
             sup.engage_if(th1, self.limits)
         if sup.state == RUNNING:
             u = self.u_nm - (self.k0 * th1 + self.k1 * w1 + self.k2 * w2 + self.k3 * self.u_nm)
+            if self.excitation is not None:
+                e = self.excitation_nm = self.excitation.next()
+                u += e
             limit = self.torque_limit_nm
             u = limit if u > limit else -limit if u < -limit else u
         else:
             u = 0.0
+            self.excitation_nm = 0.0
         self.u_nm = u
         return u
 
 
 def make_step(config: Config, gain: Gain, supervisor: Supervisor) -> ControllerStep:
     """The controller step of ``config`` around ``gain``, with the estimator ``estimator.kind``
-    designed for the nominal plant at the control period."""
-    estimator = make_estimator(config.plant, config.controller.period_s, config.estimator)
+    designed for the nominal plant at the control period, and ``controller.excitation`` when
+    set."""
+    c = config.controller
+    estimator = make_estimator(config.plant, c.period_s, config.estimator)
+    excitation = None if c.excitation is None else Prbs(c.excitation, c.period_s)
     return ControllerStep(gain, config.motor.torque_limit_nm, estimator,
-                          Limits.from_config(config.safety), supervisor)
+                          Limits.from_config(config.safety), supervisor, excitation)

@@ -20,7 +20,13 @@ from typing import Any
 
 import yaml
 
-from gpcd.config.controller import ControllerConfig, check_pole_period, read_controller
+from gpcd.config.controller import (
+    ControllerConfig,
+    ExcitationConfig,
+    check_excitation,
+    check_pole_period,
+    read_controller,
+)
 from gpcd.config.drivers import ROLES, DriverKinds, DriversConfig, DriverSpec, read_drivers
 from gpcd.config.estimator import EstimatorConfig, read_estimator
 from gpcd.config.motor import MotorConfig, read_motor
@@ -42,7 +48,8 @@ from gpcd.model import PlantModel, PlantParams
 __all__ = [
     "DEFAULT_CONFIG", "ROLES", "Config", "ControllerConfig", "Disturbance", "DriveModel",
     "DriverKinds", "DriverSpec", "DriversConfig", "EncoderModel", "EstimatorConfig",
-    "InclinometerModel", "MotorConfig", "RealtimeConfig", "RuntimeConfig", "SafetyConfig",
+    "ExcitationConfig", "InclinometerModel", "MotorConfig", "RealtimeConfig", "RuntimeConfig",
+    "SafetyConfig",
     "SensorModel", "SimConfig", "TelemetryConfig", "from_mapping", "load", "parse",
 ]
 
@@ -89,14 +96,16 @@ def from_mapping(data: Any, source: str, base: Path | None = None,
     drivers = read("drivers", read_drivers, driver_kinds)
     plant = read("plant", read_plant)
     controller = read("controller", read_controller)
-    check_pole_period(readers.get("controller") or Section(source, "controller", None), plant,
-                      controller.period_s)
+    controller_section = readers.get("controller") or Section(source, "controller", None)
+    check_pole_period(controller_section, plant, controller.period_s)
+    motor = read("motor", read_motor)
+    check_excitation(controller_section, controller, motor.torque_limit_nm)
     return Config(
         source=source,
         plant=plant,
         controller=controller,
         estimator=read("estimator", read_estimator),
-        motor=read("motor", read_motor),
+        motor=motor,
         safety=read("safety", read_safety, "auto" if drivers.all_sim else "manual"),
         drivers=drivers,
         sim=read("sim", read_sim),

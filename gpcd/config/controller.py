@@ -8,11 +8,27 @@ from gpcd.configreader import Section
 from gpcd.model import PlantModel
 
 CONTROLLER_KINDS = ("gpc", "lqr")
+EXCITATION_KINDS = ("prbs",)
+MAX_EXCITATION_SHARE = 0.2
+"""``controller.excitation.amplitude_nm`` at most this share of the torque limit: the excitation
+rides on the law's command and must leave it the rest to balance with."""
 MAX_HORIZON = 100_000
 """A horizon beyond this is a typo, not a design: the gain's recursion would take minutes."""
 MAX_POLE_PERIOD = 5.0
 """The open-loop unstable pole √(m̄l g / I) [rad/s] times ``controller.period_s`` at most: the
 body's divergence over one period (e^{pT}, 148 here; 1.09 on the paper's rig at T = 10 ms)."""
+
+
+@dataclass(frozen=True)
+class ExcitationConfig:
+    """``controller.excitation``: a pseudo-random binary torque ±``amplitude_nm`` [N m] added to
+    the command while running, held ``period_s`` [s] (a whole number of control periods) per
+    value, its sequence drawn from ``seed`` (:mod:`gpcd.excitation`); for ``gpcd identify``."""
+
+    kind: str = "prbs"
+    amplitude_nm: float = 0.0
+    period_s: float = 0.01
+    seed: int = 0
 
 
 @dataclass(frozen=True)
@@ -29,19 +45,46 @@ class ControllerConfig:
     horizon: int = 40
     lambda_: float = 40.0
     terminal_weight: tuple[float, ...] = (1.0, 1.0, 1.0)
+    excitation: ExcitationConfig | None = None
+    """None: no excitation (the default)."""
+
+
+def _excitation(s: Section, control_period_s: float) -> ExcitationConfig:
+    d = ExcitationConfig()
+    value = ExcitationConfig(
+        kind=s.choice("kind", d.kind, EXCITATION_KINDS),
+        amplitude_nm=s.number("amplitude_nm", d.amplitude_nm, minval=0.0, maxval=1e3),
+        period_s=s.number("period_s", control_period_s, minval=control_period_s, maxval=10.0),
+        seed=s.integer("seed", d.seed, minval=0, maxval=(1 << 32) - 1),
+    )
+    s.finish()
+    return value
 
 
 def read_controller(s: Section) -> ControllerConfig:
-    """The ``controller`` section; the period against the plant is :func:`check_pole_period`'s."""
+    """The ``controller`` section; the period against the plant is :func:`check_pole_period`'s,
+    the excitation against the torque limit :func:`check_excitation`'s."""
     d = ControllerConfig()
+    period_s = s.number("period_s", d.period_s, minval=1e-5, maxval=1.0)
     return ControllerConfig(
         kind=s.choice("kind", d.kind, CONTROLLER_KINDS),
-        period_s=s.number("period_s", d.period_s, minval=1e-5, maxval=1.0),
+        period_s=period_s,
         horizon=s.integer("horizon", d.horizon, minval=1, maxval=MAX_HORIZON),
         lambda_=s.number("lambda", d.lambda_, minval=1e-6, maxval=1e9),
         terminal_weight=s.numbers("terminal_weight", d.terminal_weight, lengths=(3, 4), minval=0.0,
                                   maxval=1e9),
+        excitation=_excitation(s.section("excitation"), period_s) if s.has("excitation")
+        else None,
     )
+
+
+def check_excitation(s: Section, controller: ControllerConfig, torque_limit_nm: float) -> None:
+    """Refuse an excitation above :data:`MAX_EXCITATION_SHARE` of the torque limit [N m]."""
+    e = controller.excitation
+    if e is not None and e.amplitude_nm > MAX_EXCITATION_SHARE * torque_limit_nm:
+        raise s.section("excitation").error(
+            "amplitude_nm", f"{e.amplitude_nm:g} N m is more than "
+            f"{MAX_EXCITATION_SHARE:.0%} of the torque limit ({torque_limit_nm:g} N m)")
 
 
 def check_pole_period(s: Section, plant: PlantModel, period_s: float) -> None:

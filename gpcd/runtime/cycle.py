@@ -57,12 +57,13 @@ class Cycle:
         if truth is None:
             self.ring.put(cycle, t_s, st.theta1, st.theta1_dot, st.estimator.theta2,
                           st.theta2_dot, self.u_nm, self.u_nm * self.volts_per_nm,
-                          wake_latency_us, work_us, self.supervisor.state, bad)
+                          wake_latency_us, work_us, self.supervisor.state, bad,
+                          excitation=st.excitation_nm)
         else:
             self.ring.put(cycle, t_s, st.theta1, st.theta1_dot, st.estimator.theta2,
                           st.theta2_dot, self.u_nm, self.u_nm * self.volts_per_nm,
                           wake_latency_us, work_us, self.supervisor.state, bad,
-                          truth.theta1, truth.theta1_dot, truth.theta2_dot)
+                          truth.theta1, truth.theta1_dot, truth.theta2_dot, st.excitation_nm)
 
 
 def wire(config: Config, drivers: Drivers, gain: Gain, supervisor: Supervisor, *,
