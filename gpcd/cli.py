@@ -41,6 +41,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
                 "drive) for the real drivers"),
     "calibrate": ("calibrate", "estimate the inclinometer bias from the wheel's drift"),
     "sweep": ("sweep", "robustness map over two parameters"),
+    "identify": ("identify", "identify the plant (ml, I, i2) from runs' telemetry"),
     "probe": ("probe", "read the sensors live; the motor is not touched"),
     "jog": ("jog", "a small torque pulse, pendulum held, to check the encoder and motor signs"),
     "config": ("config", "list the packaged configs, print one (a start for your own)"),
