@@ -145,3 +145,21 @@ def test_not_a_telemetry_csv_is_refused_in_one_line(tmp_path: Path, cli: Cli) ->
     (tmp_path / "x.csv").write_text("a,b\n1,2\n", "ascii")
     r = cli(["identify", tmp_path / "x.csv"])
     assert r.status == 2 and "x.csv" in r.err and len(r.err.splitlines()) == 1
+
+
+def test_a_command_that_is_not_the_torque_applied_is_refused(tmp_path: Path) -> None:
+    """A recovery whose recorded u is cut at 0.2 N m where the wheel got more (a drive limiting
+    below the clamp the config knows): no plant explains it, and it is refused, saying so."""
+    config = parse("sim: {initial_tilt_deg: 6}\n", "<t>")
+    run(config, 6.0, tmp_path / "run.csv", keep_columns=False)
+    lines = (tmp_path / "run.csv").read_text("ascii").splitlines()
+    j = lines[0].split(",").index("u")
+    out = [lines[0]]
+    for line in lines[1:]:
+        cells = line.split(",")
+        cells[j] = repr(max(-0.2, min(0.2, float(cells[j]))))
+        out.append(",".join(cells))
+    (tmp_path / "cut.csv").write_text("\n".join(out) + "\n", "ascii")
+    identify([tmp_path / "run.csv"], config)  # the run itself is identified
+    with pytest.raises(IdentifyError, match="the torque applied may not be the one commanded"):
+        identify([tmp_path / "cut.csv"], config)

@@ -17,8 +17,9 @@ being the inverse of JᵀJ on the weighted residuals, its 3×3 block of the para
 
 Rows used: state ``running``, |u| below the torque clamp (a clamped command is not what the wheel
 received when the drive limits lower), consecutive cycles. The ``*_true`` columns of a simulated
-run are never read. A run that leaves a parameter undetermined (at rest, say) is refused with
-what to record instead (:class:`IdentifyError`).
+run are never read. A run that leaves a parameter undetermined (at rest, say), or that the
+fitted model does not explain (θ1's fit below :data:`MIN_FIT_PERCENT`: a torque that is not the
+one commanded, a contact), is refused with what to record instead (:class:`IdentifyError`).
 """
 
 from __future__ import annotations
@@ -43,6 +44,8 @@ MAX_LAG_PERIODS = 3
 many rows into each window."""
 SUBSTEPS = 4
 """RK4 steps per control period in the windows' integration."""
+MIN_FIT_PERCENT = 90.0
+"""Predictions explaining less of θ1's variance than this are not eq (1) at work: refused."""
 MAX_CI_FRACTION = 0.10
 """A 95 % interval wider than ±10 % of its parameter means the run did not determine it: refused."""
 CLAMP_MARGIN = 1e-6
@@ -281,22 +284,31 @@ def identify(paths: Sequence[str | Path], config: Config) -> Identified:
     scale = float(r @ r) / dof
     half = _half_widths(jac, scale)
     p, lag, offset, x0 = problem.unpack(z)
-    if not (np.isfinite(half).all() and (half <= MAX_CI_FRACTION).all()):
-        widths = ", ".join(f"{name} ±{100 * h:.2g} %" if np.isfinite(h) and h < 10
-                           else f"{name} ±inf" for name, h in zip(NAMES, half))
-        raise IdentifyError(
-            f"too little excitation: the runs do not determine the plant ({widths} at 95 %, "
-            f"at most ±{100 * MAX_CI_FRACTION:g} % is taken); record at least 30 s running with "
-            "controller.excitation: {kind: prbs, amplitude_nm: "
-            f"{0.05 * config.motor.torque_limit_nm:.3g}}} (5 % of the torque limit) and "
-            "identify that run")
-    ci = {name: (float(v * math.exp(-1.96 * s)), float(v * math.exp(1.96 * s)))
-          for name, v, s in zip(NAMES, p, half / 1.96)}
     th1, w1, th2 = _predict(p, x0, w, problem.g)
     y1 = _lagged(th1, w1 * w.period_s, lag) + offset
     wheel_rate = np.diff(th2, axis=1) / w.period_s
     fit = {"theta1": _fit_percent(w.theta1[:, MAX_LAG_PERIODS:], y1),
            "theta2_dot": _fit_percent(w.theta2_dot[:, 1:], wheel_rate)}
+    mismatch = (f"the model explains only {fit['theta1']:.0f} % of theta1's variance (at least "
+                f"{MIN_FIT_PERCENT:g} % is taken): the torque applied may not be the one "
+                "commanded (a drive limiting below motor's torque limit?), or a load or contact "
+                "acts on the body")
+    if not (np.isfinite(half).all() and (half <= MAX_CI_FRACTION).all()):
+        widths = ", ".join(f"{name} ±{100 * h:.2g} %" if np.isfinite(h) and h < 10
+                           else f"{name} ±inf" for name, h in zip(NAMES, half))
+        poor = fit["theta1"] < MIN_FIT_PERCENT and np.isfinite(half).all()
+        also = f"; {mismatch}" if poor else ""
+        raise IdentifyError(
+            f"too little excitation: the runs do not determine the plant ({widths} at 95 %, "
+            f"at most ±{100 * MAX_CI_FRACTION:g} % is taken){also}; record at least 30 s "
+            "running with controller.excitation: {kind: prbs, amplitude_nm: "
+            f"{0.05 * config.motor.torque_limit_nm:.3g}}} (5 % of the torque limit) and "
+            "identify that run")
+    if fit["theta1"] < MIN_FIT_PERCENT:
+        raise IdentifyError(f"{mismatch}; record again with the command below the drive's "
+                            "limit and nothing touching the body")
+    ci = {name: (float(v * math.exp(-1.96 * s)), float(v * math.exp(1.96 * s)))
+          for name, v, s in zip(NAMES, p, half / 1.96)}
     plant = LumpedPlant(ml=float(p[0]), inertia=float(p[1]), i2=float(p[2]), g=problem.g)
     return Identified(plant, ci, fit, int(w.u.size), lag * w.period_s, offset)
 
