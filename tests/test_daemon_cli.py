@@ -317,3 +317,16 @@ def test_a_killed_daemon_leaves_a_fault_for_the_next_start(tmp_path: Path, daemo
     assert status["state"] == "running"
     proc.send_signal(signal.SIGTERM)
     assert proc.wait(timeout=5) == 0
+
+
+def test_a_detached_daemon_whose_parent_is_gone_says_ready_without_a_fault() -> None:
+    """The parent of ``start --detach`` interrupted before the loop ran: the daemon's ready
+    message finds a closed pipe (EPIPE), which is dropped instead of raising into the slack."""
+    from gpcd.commands.start import _ParentPipe
+
+    read_fd, write_fd = os.pipe()
+    os.close(read_fd)
+    pipe = _ParentPipe(write_fd)
+    pipe.ready()  # raised BrokenPipeError before
+    assert pipe.fd == -1
+    pipe.say("a later error\n")  # the one message was sent (or dropped): nothing more

@@ -73,22 +73,34 @@ def _detach(config: Config, options: daemon.Options) -> int:
     os.close(log_fd)
     logs.configure(sys.stdout, json_lines=True, rotate=log_path)
 
-    ready_fd = [write_fd]
-
-    def ready() -> None:
-        try:  # a parent gone before the loop ran (Ctrl-C at start-up) is no fault of the daemon
-            os.write(ready_fd[0], f"ready {os.getpid()}\n".encode())
-        except OSError:
-            pass
-        os.close(ready_fd[0])
-        ready_fd[0] = -1
-
+    parent = _ParentPipe(write_fd)
     status = 1
     try:
-        status = daemon.run_detachable(config, options, ready)
+        status = daemon.run_detachable(config, options, parent.ready)
     except Exception as exc:  # before ready: through the pipe, the parent prints one line
         logs.get().error("failed", error=str(exc))
-        if ready_fd[0] >= 0:
-            os.write(ready_fd[0], f"{exc}\n".encode())
+        parent.say(f"{exc}\n")
     finally:
         os._exit(status)
+
+
+class _ParentPipe:
+    """The detached daemon's one message to the parent waiting in ``gpcd start --detach``:
+    "ready PID" once its loop runs, or the error that stopped it before. A parent gone meanwhile
+    (Ctrl-C at start-up) is no fault of the daemon: the message is dropped."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+
+    def say(self, text: str) -> None:
+        if self.fd < 0:
+            return
+        try:
+            os.write(self.fd, text.encode())
+        except OSError:
+            pass
+        os.close(self.fd)
+        self.fd = -1
+
+    def ready(self) -> None:
+        self.say(f"ready {os.getpid()}\n")
