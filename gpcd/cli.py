@@ -22,9 +22,7 @@ from typing import Any, NoReturn
 
 from gpcd.config import Config, load
 from gpcd.configreader import ConfigError
-from gpcd.errors import GpcdError, RuntimeFailure, UsageError
-
-EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_FAULT = 0, 1, 2, 3
+from gpcd.errors import EXIT_FAILURE, GpcdError, RuntimeFailure, UsageError
 
 COMMANDS: dict[str, tuple[str, str]] = {
     "gain": ("gain", "print the GPC gain K of eq (13)"),

@@ -13,6 +13,10 @@ may use it without depending on the rest of ``gpcd``.
 
 from __future__ import annotations
 
+EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_FAULT = 0, 1, 2, 3
+"""The command line's exit statuses (DESIGN.md): success; a runtime failure; bad input; the
+daemon ended after a safety fault."""
+
 
 class GpcdError(Exception):
     """The root: an error a user can act on, printed as one line; :attr:`exit_status` is the
@@ -20,7 +24,7 @@ class GpcdError(Exception):
 
     exit_status: int = 1
     """1: a runtime failure (a port that will not open, another daemon, no daemon to talk to);
-    2: bad input (a config value, an argument), as ``gpcd.cli``'s ``EXIT_*`` table says."""
+    2: bad input (a config value, an argument), as the ``EXIT_*`` table above says."""
 
 
 class UsageError(GpcdError):

@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 
 from drivers.base import DriverError
-from gpcd import cli
+from gpcd import errors
 from gpcd.configreader import ConfigError
 from gpcd.errors import GpcdError, RuntimeFailure, UsageError
 from gpcd.gain import GainRefused
@@ -26,19 +26,19 @@ Cli = Callable[[list[Any]], Any]
 
 TREE = [
     # (the class, its exit status, the built-in base it keeps)
-    (UsageError, cli.EXIT_USAGE, None),
-    (ConfigError, cli.EXIT_USAGE, ValueError),
-    (GainRefused, cli.EXIT_USAGE, ValueError),
-    (UnstableGainError, cli.EXIT_USAGE, ValueError),
-    (SweepError, cli.EXIT_USAGE, ValueError),
-    (CalibrationError, cli.EXIT_USAGE, ValueError),
-    (RuntimeFailure, cli.EXIT_FAILURE, None),
-    (DriverError, cli.EXIT_FAILURE, None),
-    (AlreadyRunning, cli.EXIT_FAILURE, None),
-    (ControlError, cli.EXIT_FAILURE, None),
-    (NoDaemon, cli.EXIT_FAILURE, None),
-    (PermissionDenied, cli.EXIT_FAILURE, None),
-    (NoAnswer, cli.EXIT_FAILURE, TimeoutError),
+    (UsageError, errors.EXIT_USAGE, None),
+    (ConfigError, errors.EXIT_USAGE, ValueError),
+    (GainRefused, errors.EXIT_USAGE, ValueError),
+    (UnstableGainError, errors.EXIT_USAGE, ValueError),
+    (SweepError, errors.EXIT_USAGE, ValueError),
+    (CalibrationError, errors.EXIT_USAGE, ValueError),
+    (RuntimeFailure, errors.EXIT_FAILURE, None),
+    (DriverError, errors.EXIT_FAILURE, None),
+    (AlreadyRunning, errors.EXIT_FAILURE, None),
+    (ControlError, errors.EXIT_FAILURE, None),
+    (NoDaemon, errors.EXIT_FAILURE, None),
+    (PermissionDenied, errors.EXIT_FAILURE, None),
+    (NoAnswer, errors.EXIT_FAILURE, TimeoutError),
 ]
 
 

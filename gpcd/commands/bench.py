@@ -6,15 +6,8 @@ import argparse
 import sys
 from typing import Any
 
-from gpcd.cli import (
-    EXIT_FAILURE,
-    EXIT_OK,
-    add_common,
-    config_of,
-    positive_float,
-    print_json,
-)
-from gpcd.errors import UsageError
+from gpcd.cli import add_common, config_of, positive_float, print_json
+from gpcd.errors import EXIT_FAILURE, EXIT_OK, UsageError
 from gpcd.tools import bench
 
 

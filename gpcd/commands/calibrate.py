@@ -11,9 +11,9 @@ import argparse
 
 import numpy as np
 
-from gpcd.cli import EXIT_OK, add_common, config_of, positive_float, print_json
+from gpcd.cli import add_common, config_of, positive_float, print_json
 from gpcd.configreader import ConfigError
-from gpcd.errors import UsageError
+from gpcd.errors import EXIT_OK, UsageError
 from gpcd.tools.calibrate import CalibrationError, calibrate
 
 MAX_DURATION_S = 3600.0

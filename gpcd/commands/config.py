@@ -11,9 +11,9 @@ import sys
 from importlib import resources
 from importlib.abc import Traversable
 
-from gpcd.cli import EXIT_OK, print_json
+from gpcd.cli import print_json
 from gpcd.config import DEFAULT_CONFIG
-from gpcd.errors import UsageError
+from gpcd.errors import EXIT_OK, UsageError
 
 SUMMARY_CHARS = 60
 """At most this many characters of a config's first comment line in ``gpcd config list``."""

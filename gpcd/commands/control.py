@@ -15,16 +15,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from gpcd.cli import (
-    EXIT_FAULT,
-    EXIT_OK,
-    add_common,
-    config_of,
-    print_json,
-)
-from gpcd.errors import RuntimeFailure, UsageError
+from gpcd.cli import add_common, config_of, print_json
+from gpcd.errors import EXIT_FAULT, EXIT_OK, RuntimeFailure, UsageError
 from gpcd.runtime import faultlatch, paths
-from gpcd.runtime.control_socket import ControlError, NoDaemon, request
+from gpcd.runtime.control_socket import NoDaemon, request
 from gpcd.runtime.pidfile import holder
 
 STOP_TIMEOUT_S = 10.0
@@ -78,14 +72,10 @@ def target(args: argparse.Namespace) -> Target:
 
 
 def _ask(where: Target, cmd: str) -> dict[str, Any]:
-    """The daemon's answer, ``ok`` removed. NoDaemon passes through (each command says what no
-    daemon means to it); a refusal or any other failure is a RuntimeFailure."""
-    try:
-        answer = request(where.socket, cmd)
-    except NoDaemon:
-        raise
-    except ControlError as exc:
-        raise RuntimeFailure(str(exc)) from None
+    """The daemon's answer, ``ok`` removed. A ControlError passes through: each command says
+    what no daemon means to it, and a refusal is exit 1 as it is; a refused command is a
+    RuntimeFailure."""
+    answer = request(where.socket, cmd)
     if not answer.get("ok"):
         raise RuntimeFailure(f"{cmd} refused: {answer.get('error')}")
     answer.pop("ok")

@@ -18,14 +18,8 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING, Any
 
-from gpcd.cli import (
-    EXIT_OK,
-    add_common,
-    config_of,
-    positive_float,
-    print_json,
-)
-from gpcd.errors import UsageError
+from gpcd.cli import add_common, config_of, positive_float, print_json
+from gpcd.errors import EXIT_OK, UsageError
 
 if TYPE_CHECKING:
     from gpcd.config import Disturbance

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import argparse
 
-from gpcd.cli import EXIT_OK, add_common, config_of, print_json
+from gpcd.cli import add_common, config_of, print_json
+from gpcd.errors import EXIT_OK
 from gpcd.gain import gain_for
 from gpcd.gpc import STATE_NAMES
 

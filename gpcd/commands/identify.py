@@ -14,10 +14,10 @@ from pathlib import Path
 
 import yaml
 
-from gpcd.cli import EXIT_OK, add_common, config_of, print_json
+from gpcd.cli import add_common, config_of, print_json
 from gpcd.config import DEFAULT_CONFIG, parse
 from gpcd.configreader import load_yaml
-from gpcd.errors import UsageError
+from gpcd.errors import EXIT_OK, UsageError
 from gpcd.tools.identify import identified_config, identify
 
 

@@ -8,15 +8,8 @@ import argparse
 import sys
 from dataclasses import asdict
 
-from gpcd.cli import (
-    EXIT_FAILURE,
-    EXIT_OK,
-    UsageError,
-    add_common,
-    config_of,
-    positive_float,
-    print_json,
-)
+from gpcd.cli import UsageError, add_common, config_of, positive_float, print_json
+from gpcd.errors import EXIT_FAILURE, EXIT_OK
 from gpcd.tools.jog import NOT_HELD, Verdict, jog
 
 

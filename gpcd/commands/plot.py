@@ -6,8 +6,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from gpcd.cli import EXIT_OK, add_common, config_of
-from gpcd.errors import RuntimeFailure, UsageError
+from gpcd.cli import add_common, config_of
+from gpcd.errors import EXIT_OK, RuntimeFailure, UsageError
 
 FORMATS = ("png", "pdf", "svg", "svgz", "eps", "ps", "jpg", "jpeg", "tif", "tiff", "webp")
 """The figure formats of matplotlib's Agg backend, by the output's suffix."""

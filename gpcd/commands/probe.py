@@ -14,7 +14,8 @@ import os
 import sys
 
 from drivers.registry import Drivers
-from gpcd.cli import EXIT_FAILURE, EXIT_OK, add_common, config_of, positive_float, print_json
+from gpcd.cli import add_common, config_of, positive_float, print_json
+from gpcd.errors import EXIT_FAILURE, EXIT_OK
 from gpcd.tools.probe import SensorStats, probe
 
 PRINT_EVERY_S = 0.2

@@ -6,7 +6,8 @@ import argparse
 import sys
 import time
 
-from gpcd.cli import EXIT_OK, add_common, config_of, positive_float, print_json
+from gpcd.cli import add_common, config_of, positive_float, print_json
+from gpcd.errors import EXIT_OK
 from gpcd.tools import simulate
 
 PROGRESS_AFTER_S = 2.0

@@ -12,16 +12,10 @@ from importlib import resources
 from pathlib import Path
 from types import FrameType
 
-from gpcd.cli import (
-    EXIT_OK,
-    add_common,
-    config_of,
-    positive_float,
-    print_json,
-)
+from gpcd.cli import add_common, config_of, positive_float, print_json
 from gpcd.commands.plot import check_output
 from gpcd.config import DEFAULT_CONFIG
-from gpcd.errors import RuntimeFailure, UsageError
+from gpcd.errors import EXIT_OK, RuntimeFailure, UsageError
 from gpcd.tools import sweep
 
 
@@ -67,10 +61,7 @@ def _main(args: argparse.Namespace, stack: ExitStack) -> int:
         text = Path(args.config).read_text("utf-8")
     if args.workers is not None and args.workers < 1:
         raise UsageError("gpcd sweep: --workers must be >= 1")
-    try:
-        x, y = sweep.parse_axis(args.x), sweep.parse_axis(args.y)
-    except sweep.SweepError as exc:
-        raise UsageError(f"gpcd sweep: {exc}") from None
+    x, y = sweep.parse_axis(args.x), sweep.parse_axis(args.y)  # a SweepError is exit 2
     progress = None if args.quiet else _progress(time.perf_counter())
     executor = stack.enter_context(sweep.dask_executor(args.dask))  # SweepUnavailable: exit 1
     # The outputs are checked before the sweep runs, not found wrong after it.
@@ -91,8 +82,6 @@ def _main(args: argparse.Namespace, stack: ExitStack) -> int:
     try:
         result = sweep.run_sweep(text, config.source, x, y, args.duration, executor=executor,
                                  workers=args.workers, progress=progress)  # type: ignore[arg-type]
-    except sweep.SweepError as exc:
-        raise UsageError(f"gpcd sweep: {exc}") from None
     except sweep.SweepInterrupted as stop:
         if progress is not None:
             sys.stderr.write("\n")

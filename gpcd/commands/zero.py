@@ -14,8 +14,8 @@ import time
 from pathlib import Path
 from typing import cast
 
-from gpcd.cli import EXIT_OK, add_common, config_of, print_json
-from gpcd.errors import RuntimeFailure
+from gpcd.cli import add_common, config_of, print_json
+from gpcd.errors import EXIT_OK, RuntimeFailure
 from gpcd.runtime import paths
 from gpcd.runtime.pidfile import holder
 

@@ -26,6 +26,7 @@ from typing import Any
 from drivers.base import DriverContext, DriverError
 from drivers.registry import build_all
 from gpcd.config import Config, DriverSpec
+from gpcd.errors import EXIT_FAULT, EXIT_OK
 from gpcd.gain import gain_for
 from gpcd.runtime import faultlatch, logs, paths, rt, safefile
 from gpcd.runtime.clock import HeldClock
@@ -34,8 +35,6 @@ from gpcd.runtime.pidfile import PidFile
 from gpcd.runtime.sdnotify import Notifier
 from gpcd.runtime.service import DaemonService, StopRequest, attempt, build_service
 from gpcd.safety import FAULT, Supervisor
-
-EXIT_OK, EXIT_FAULT = 0, 3
 
 
 @dataclass(frozen=True)
