@@ -163,3 +163,25 @@ def test_a_command_that_is_not_the_torque_applied_is_refused(tmp_path: Path) -> 
     identify([tmp_path / "run.csv"], config)  # the run itself is identified
     with pytest.raises(IdentifyError, match="the torque applied may not be the one commanded"):
         identify([tmp_path / "cut.csv"], config)
+
+
+def test_refusals_a_rig_can_meet_before_any_fit(tmp_path: Path, cli: Cli,
+                                               write_config: Callable[..., Path]) -> None:
+    """A Kalman run's angles are estimates, not measurements; an output folder that does not
+    exist is named before the fit; a value no rig records is one line, not a traceback."""
+    truth = hidden_plant(4)
+    config = rig(truth, "sensors: ideal, initial_tilt_deg: 10")
+    run(config, 3.0, tmp_path / "run.csv", keep_columns=False)
+    kalman = write_config("estimator: {kind: kalman}\n", "kalman.yaml")
+    r = cli(["identify", tmp_path / "run.csv", "--config", kalman])
+    assert r.status == 2 and "estimator.kind: kalman" in r.err and len(r.err.splitlines()) == 1
+    r = cli(["identify", tmp_path / "run.csv", "--write-config", tmp_path / "no" / "out.yaml"])
+    assert r.status == 2 and "no folder" in r.err and len(r.err.splitlines()) == 1
+    lines = (tmp_path / "run.csv").read_text("ascii").splitlines()
+    header = lines[0].split(",")
+    row = lines[50].split(",")
+    row[header.index("theta1")] = "1e300"
+    lines[50] = ",".join(row)
+    (tmp_path / "huge.csv").write_text("\n".join(lines) + "\n", "ascii")
+    r = cli(["identify", tmp_path / "huge.csv"])
+    assert r.status in (0, 2) and "Traceback" not in r.err and len(r.err.splitlines()) <= 1

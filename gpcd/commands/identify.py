@@ -44,6 +44,9 @@ def _source_document(path: str | None) -> object:
 
 def main(args: argparse.Namespace) -> int:
     config = config_of(args)
+    if args.write_config is not None and not Path(args.write_config).resolve().parent.is_dir():
+        raise UsageError(f"--write-config {args.write_config}: no folder "
+                         f"{Path(args.write_config).parent}")  # before the fit, not after it
     result = identify(args.runs, config)
     if args.write_config is not None:
         text = yaml.safe_dump(identified_config(_source_document(args.config), result.plant),

@@ -258,6 +258,11 @@ def identify(paths: Sequence[str | Path], config: Config) -> Identified:
     clamp is ``config``'s motor limit. Raises :class:`IdentifyError` when the runs cannot tell."""
     from scipy.optimize import least_squares
 
+    if config.estimator.kind == "kalman":
+        # its theta columns are the filter's estimate on the design plant, not the sensors'
+        raise IdentifyError("estimator.kind: kalman records estimated angles, not measured ones: "
+                            "record the identification run with estimator.kind difference or "
+                            "filtered")
     w = _windows(paths, config.motor.torque_limit_nm)
     start = config.plant
     problem = _Problem(w, LumpedPlant(start.ml, start.inertia, start.i2, start.g))
@@ -271,9 +276,12 @@ def identify(paths: Sequence[str | Path], config: Config) -> Identified:
     sparsity = problem.sparsity()
     result = None
     for _ in range(2):  # the second pass weights each angle by its own residual spread
-        result = least_squares(problem.residuals, z, jac_sparsity=sparsity, bounds=(lower, upper),
-                               x_scale="jac", method="trf", tr_solver="lsmr", xtol=1e-10,
-                               ftol=1e-10, max_nfev=200)
+        try:
+            result = least_squares(problem.residuals, z, jac_sparsity=sparsity,
+                                   bounds=(lower, upper), x_scale="jac", method="trf",
+                                   tr_solver="lsmr", xtol=1e-10, ftol=1e-10, max_nfev=200)
+        except (ValueError, np.linalg.LinAlgError) as exc:  # values no rig records (1e300 rad)
+            raise IdentifyError(f"the runs cannot be fitted: {exc}") from None
         z = result.x
         y1, y2, m1, m2 = problem.parts(z)
         problem.sigma = np.maximum([float(np.std(y1 - m1)), float(np.std(y2 - m2))], 1e-9)
@@ -307,6 +315,10 @@ def identify(paths: Sequence[str | Path], config: Config) -> Identified:
     if fit["theta1"] < MIN_FIT_PERCENT:
         raise IdentifyError(f"{mismatch}; record again with the command below the drive's "
                             "limit and nothing touching the body")
+    if lag > MAX_LAG_PERIODS - 0.01:  # the lag sits on its bound: the fit could not model it
+        raise IdentifyError(f"the inclinometer's lag reached the fit's bound of {MAX_LAG_PERIODS} "
+                            f"periods ({1e3 * MAX_LAG_PERIODS * w.period_s:.3g} ms): identify "
+                            "from a run at a longer controller.period_s (10 ms takes up to 30 ms)")
     ci = {name: (float(v * math.exp(-1.96 * s)), float(v * math.exp(1.96 * s)))
           for name, v, s in zip(NAMES, p, half / 1.96)}
     plant = LumpedPlant(ml=float(p[0]), inertia=float(p[1]), i2=float(p[2]), g=problem.g)
