@@ -1,2 +1,2 @@
-"""Offline work on the same controller step: simulate, bench, sweep, calibrate, plot, jog and
-probe."""
+"""Offline work on the same controller step: simulate, bench, sweep, calibrate, identify, plot,
+jog and probe, and runs (the one telemetry-CSV reader)."""
