@@ -275,15 +275,10 @@ def request(path: Path, cmd: str, timeout_s: float = 3.0, **fields: Any) -> dict
     where = path.parent
     deadline = time.monotonic() + timeout_s
     line = json.dumps({"cmd": cmd, **fields}).encode() + b"\n"
-    pause = CONNECT_RETRY_S[0]
-    while True:
-        data = _exchange(path, line, deadline, timeout_s)
-        if data:
-            break
-        if time.monotonic() + pause > deadline:
+    backoff = _Backoff(deadline)
+    while not (data := _exchange(path, line, deadline, timeout_s)):
+        if not backoff.wait():
             raise NoDaemon(f"gpcd on {where} closed the connection without answering")
-        time.sleep(pause)
-        pause = min(2 * pause, CONNECT_RETRY_S[1])
     if b"\n" not in data:
         raise NoDaemon(f"gpcd on {where} went away in the middle of its answer")
     try:
@@ -297,6 +292,23 @@ def request(path: Path, cmd: str, timeout_s: float = 3.0, **fields: Any) -> dict
             f"permission denied: gpcd on {where} refuses uid {os.geteuid()} (it accepts root, "
             "its own user and members of its group)")
     return answer
+
+
+class _Backoff:
+    """The pauses between a client's retries: from ``CONNECT_RETRY_S[0]``, doubling up to
+    ``CONNECT_RETRY_S[1]`` [s], never past ``deadline`` (``time.monotonic()`` seconds)."""
+
+    def __init__(self, deadline: float) -> None:
+        self.deadline = deadline
+        self.pause = CONNECT_RETRY_S[0]
+
+    def wait(self) -> bool:
+        """Sleep the next pause and return True; False, without sleeping, past the deadline."""
+        if time.monotonic() + self.pause > self.deadline:
+            return False
+        time.sleep(self.pause)
+        self.pause = min(2 * self.pause, CONNECT_RETRY_S[1])
+        return True
 
 
 def _exchange(path: Path, line: bytes, deadline: float, timeout_s: float) -> bytes:
@@ -328,7 +340,7 @@ def _exchange(path: Path, line: bytes, deadline: float, timeout_s: float) -> byt
 
 def _connect(path: Path, deadline: float, timeout_s: float) -> socket.socket:
     """A socket connected to ``path``, retrying briefly while the listen backlog is full."""
-    pause = CONNECT_RETRY_S[0]
+    backoff = _Backoff(deadline)
     while True:
         sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
         sock.settimeout(max(0.001, deadline - time.monotonic()))
@@ -337,11 +349,9 @@ def _connect(path: Path, deadline: float, timeout_s: float) -> socket.socket:
             return sock
         except BlockingIOError:  # EAGAIN: the backlog is full, the daemon drains it each slice
             sock.close()
-            if time.monotonic() + pause > deadline:
+            if not backoff.wait():
                 raise NoAnswer(f"gpcd on {path.parent} accepted no connection within "
                                f"{timeout_s:g} s (its listen backlog stayed full)") from None
-            time.sleep(pause)
-            pause = min(2 * pause, CONNECT_RETRY_S[1])
         except (FileNotFoundError, ConnectionRefusedError):
             sock.close()
             raise NoDaemon(f"no gpcd daemon is running on {path.parent}") from None
