@@ -9,6 +9,7 @@ checks, so a typo is named as one, not as a mix of sim and real drivers.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -42,6 +43,10 @@ class DriversConfig:
     def spec(self, role: str) -> DriverSpec:
         spec: DriverSpec = getattr(self, role)
         return spec
+
+    def without_motor(self) -> DriversConfig:
+        """The same drivers with the motor replaced by ``none``: a dry run, or sensors only."""
+        return dataclasses.replace(self, motor=DriverSpec("none", key=self.motor.key))
 
     @property
     def all_sim(self) -> bool:

@@ -25,7 +25,7 @@ from typing import Any
 
 from drivers.base import DriverContext, DriverError
 from drivers.registry import build_all
-from gpcd.config import Config, DriverSpec
+from gpcd.config import Config
 from gpcd.errors import EXIT_FAULT, EXIT_OK
 from gpcd.gain import gain_for
 from gpcd.runtime import faultlatch, logs, paths, rt, safefile
@@ -117,8 +117,7 @@ class _Daemon:
         # a loop stalled until the watchdog's SIGABRT leaves its Python stack in the journal
         faulthandler.enable()
         if options.dry_run:
-            config = dataclasses.replace(config, drivers=dataclasses.replace(
-                config.drivers, motor=DriverSpec("none", key=config.drivers.motor.key)))
+            config = dataclasses.replace(config, drivers=config.drivers.without_motor())
         self.config = config
         self.options = options
         self.stop = stop

@@ -6,12 +6,11 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from drivers.base import Clock, DriverContext, Inclinometer, WheelEncoder
-from drivers.none import NullMotor
-from drivers.registry import Drivers, build
+from drivers.registry import Drivers, build_all
 from gpcd.config import Config
 from gpcd.runtime.loop import Loop, sleep_then_spin
 
@@ -101,12 +100,10 @@ def probe(config: Config, duration_s: float, report: Report | None = None,
     monotonic clock; ``report`` is told every ``every_s`` [s]. The drivers' counters are taken
     before they close, whatever ends the probe (an exception of ``report`` included)."""
     clock = time.monotonic_ns
-    ctx = DriverContext.from_config(config, clock)
-    inclinometer, encoder = (build(config.drivers.spec(role), role, ctx) for role in ROLES)
-    assert isinstance(inclinometer, Inclinometer) and isinstance(encoder, WheelEncoder)
+    sensors_only = replace(config, drivers=config.drivers.without_motor())  # never the motor
     stats = {role: SensorStats() for role in ROLES}
     period_ns = round(config.controller.period_s * 1e9)
-    with Drivers(inclinometer, encoder, NullMotor()).opened() as drivers:
+    with build_all(DriverContext.from_config(sensors_only, clock)).opened() as drivers:
         try:
             start = clock()
             reading = _Reading(drivers, stats, clock, start, start + round(duration_s * 1e9),
