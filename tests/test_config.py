@@ -347,8 +347,9 @@ def test_anchors_and_merge_keys_within_the_bound_still_work(write_config: Callab
     ("plant: {l1: 0.0001, l2: 0.0001, i1: 1.0e-8, g: 100}\ncontroller: {period_s: 1}\n",
      "controller.period_s", "pole x period must be <= 5"),
     # within every bound, but a combination the Kalman design cannot solve: named, exit 2
-    ("plant: {i2: 1.0e-8, m2: 0.001, l2: 10}\ncontroller: {period_s: 0.1}\nestimator: {kind: "
-     "kalman, process_noise_nm: 100, inclinometer_noise_deg: 10, encoder_noise_rad: 1}\n",
+    ("plant: {i2: 1.0e-4, m2: 0.001, l2: 0.01, m1: 0.1, l1: 0.01, i1: 0.01}\n"
+     "controller: {period_s: 0.01}\nestimator: {kind: kalman, process_noise_nm: 100, "
+     "inclinometer_noise_deg: 1, encoder_noise_rad: 1.0e-7}\n",
      "estimator", "the numerics fail on these values"),
 ])
 def test_values_are_refused_by_key_not_a_traceback(text: str, key: str, words: str, cli: Cli,

@@ -159,10 +159,14 @@ def test_the_column_is_recorded_and_zero_when_off(tmp_path: Path) -> None:
 
 def test_simulate_json_on_config_sim_yaml_is_unchanged(cli: Cli) -> None:
     """The figures ``gpcd simulate --json`` printed on ``config/sim.yaml`` before the excitation
-    existed, to the last bit."""
+    existed, the numbers to 1e-12 relative: their last bits move with numpy's and scipy's
+    versions (the final tilt, ~1e-24°, moved in its 7th digit on numpy 2.4.6 / scipy 1.17.1), a
+    change of behaviour does not hide in them."""
     r = cli(["simulate", "--config", ROOT / "config" / "sim.yaml", "--json"])
     assert r.status == 0
-    assert json.loads(r.out) == {
-        "stable": True, "final_tilt_deg": -4.584078074852692e-24, "settling_time_s": 1.0,
+    summary = json.loads(r.out)
+    assert (summary.pop("stable"), summary.pop("fault")) == (True, None)
+    assert summary == pytest.approx({
+        "final_tilt_deg": -4.584078074852692e-24, "settling_time_s": 1.0,
         "peak_torque_nm": 1.9489050104454235, "peak_wheel_speed_rad_s": 661.0107634165652,
-        "steps": 1000, "fault": None}
+        "steps": 1000}, rel=1e-12, abs=1e-18)
