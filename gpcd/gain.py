@@ -15,7 +15,8 @@ class GainRefused(ConfigError):
 def gain_for(config: Config) -> Gain:
     """The gain of ``config``'s controller on the nominal plant (never the sim's perturbed one).
 
-    ``gpc``: eq (13) at the configured horizon; ``lqr``: the infinite-horizon baseline
+    ``gpc`` and ``cgpc``: eq (13) at the configured horizons N and Nu (for cgpc, the law the QP
+    reduces to with no active constraint, and its fallback); ``lqr``: the infinite-horizon baseline
     (:mod:`gpcd.lqr`), whose :attr:`Gain.horizon` is 0. A gain whose closed loop is not stable is
     refused as :class:`GainRefused`, a :class:`ConfigError` naming the config file.
     """
@@ -23,8 +24,9 @@ def gain_for(config: Config) -> Gain:
     try:
         if c.kind == "lqr":
             return compute_lqr_gain(config.plant, c.period_s, c.lambda_, c.terminal_weight)
-        return compute_gain(config.plant, c.period_s, c.horizon, c.lambda_, c.terminal_weight)
+        return compute_gain(config.plant, c.period_s, c.horizon, c.lambda_, c.terminal_weight,
+                            c.moves)
     except UnstableGainError as exc:
         # The config chose the gain: name its file and key, as for any other bad value.
-        key = "controller.horizon" if c.kind == "gpc" else "controller"
+        key = "controller" if c.kind == "lqr" else "controller.horizon"
         raise GainRefused(config.source, key, str(exc)) from None

@@ -6,6 +6,10 @@ DESIGN.md): ``J = Σ_{j=1..N} y(k+j)² + λ Σ_{j=0..N−1} Δu(k+j)² + x(k+N)�
 finite-horizon LQ problem, so the K of eq (13) is the first gain of the backward Riccati
 recursion — computed here that way, because the literal form of eq (13) (powers Aʲ and the normal
 equations) loses its digits once N·T is long against the unstable pole.
+
+A control horizon Nu < N (the classic GPC knob the paper fixes at Nu = N) sets Δu(k+j) = 0 for
+j ≥ Nu: the recursion then runs its last N − Nu stages with no input (P_j = CᵀC + AᵀP_{j+1}A)
+and the Riccati step only over the first Nu.
 """
 
 from __future__ import annotations
@@ -36,6 +40,8 @@ class Gain:
     horizon: int
     lambda_: float
     spectral_radius: float
+    control_horizon: int = 0
+    """Nu, the moves the criterion optimises (0: Nu = ``horizon``, or infinite for the LQR)."""
 
 
 def extended_model(a_d: np.ndarray, b_d: np.ndarray, c_d: np.ndarray
@@ -58,20 +64,43 @@ def terminal_matrix(weights: tuple[float, ...]) -> np.ndarray:
     return q
 
 
-def riccati_gain(a: np.ndarray, b: np.ndarray, c: np.ndarray, q: np.ndarray,
-                 lambda_: float, horizon: int) -> np.ndarray:
-    """The gain of eq (13), by the backward Riccati recursion of the same criterion.
+def riccati_gains(a: np.ndarray, b: np.ndarray, c: np.ndarray, q: np.ndarray, lambda_: float,
+                  horizon: int, control_horizon: int | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """The time-varying optimal feedback of the criterion, Δu(k+j) = −K_j x(k+j) for j < Nu.
 
-    P_N = Q + CᵀC (the last output and the terminal penalty); P_j = CᵀC + AᵀP_{j+1}(A − B K_j)
-    for j = N−1 … 1; K = (λ + BᵀP_1B)⁻¹ BᵀP_1A. Returns K as a (1, n) array.
+    P_N = Q + CᵀC (the last output and the terminal penalty); for j = N−1 … 1,
+    P_j = CᵀC + AᵀP_{j+1}A when j ≥ Nu (no input there), else P_j = CᵀC + AᵀP_{j+1}(A − B K_j)
+    with K_j = (λ + BᵀP_{j+1}B)⁻¹ BᵀP_{j+1}A. Returns the gains K_0 … K_{Nu−1} as an (Nu, n)
+    array (K_0 is eq 13's) and h_j = λ + BᵀP_{j+1}B (Nu,): the criterion is
+    ``x(k)ᵀP_0x(k) + Σ_j h_j (Δu(k+j) + K_j x(k+j))²`` for any Δu sequence (:mod:`gpcd.cgpc`).
     """
+    nu = horizon if control_horizon is None else control_horizon
+    if not 1 <= nu <= horizon:
+        raise ValueError(f"control horizon {nu} outside 1 … {horizon}")
     ctc = c.T @ c
     p = q + ctc
-    for _ in range(horizon - 1):
-        k = np.linalg.solve(lambda_ + b.T @ p @ b, b.T @ p @ a)
-        p = ctc + a.T @ p @ (a - b @ k)
+    gains = np.zeros((nu, a.shape[0]))
+    weights = np.zeros(nu)
+    for j in range(horizon - 1, -1, -1):  # p is P_{j+1}
+        if j >= nu:
+            p = ctc + a.T @ p @ a
+        else:
+            h = lambda_ + b.T @ p @ b
+            k = np.linalg.solve(h, b.T @ p @ a)
+            gains[j], weights[j] = k[0], h.item()
+            if j == 0:
+                break
+            p = ctc + a.T @ p @ (a - b @ k)
         p = 0.5 * (p + p.T)
-    return np.linalg.solve(lambda_ + b.T @ p @ b, b.T @ p @ a)
+    return gains, weights
+
+
+def riccati_gain(a: np.ndarray, b: np.ndarray, c: np.ndarray, q: np.ndarray,
+                 lambda_: float, horizon: int, control_horizon: int | None = None) -> np.ndarray:
+    """The gain of eq (13), by the backward Riccati recursion of the same criterion
+    (:func:`riccati_gains`' K_0), for Nu = ``control_horizon`` (default N). Returns (1, n)."""
+    return riccati_gains(a, b, c, q, lambda_, horizon, control_horizon)[0][:1]
 
 
 def spectral_radius(a: np.ndarray, b: np.ndarray, k: np.ndarray) -> float:
@@ -80,14 +109,19 @@ def spectral_radius(a: np.ndarray, b: np.ndarray, k: np.ndarray) -> float:
 
 
 def compute_gain(plant: PlantModel, period_s: float, horizon: int, lambda_: float,
-                 terminal_weight: tuple[float, ...] = (1.0, 1.0, 1.0)) -> Gain:
-    """K of eq (13) for the nominal plant; refuses a gain whose closed loop is not stable."""
+                 terminal_weight: tuple[float, ...] = (1.0, 1.0, 1.0),
+                 control_horizon: int | None = None) -> Gain:
+    """K of eq (13) for the nominal plant, Nu = ``control_horizon`` (default N); refuses a gain
+    whose closed loop is not stable."""
     a_e, b_e, c_e = extended_model(*discrete_model(plant, period_s))
-    k = riccati_gain(a_e, b_e, c_e, terminal_matrix(terminal_weight), lambda_, horizon)
+    k = riccati_gain(a_e, b_e, c_e, terminal_matrix(terminal_weight), lambda_, horizon,
+                     control_horizon)
     radius = spectral_radius(a_e, b_e, k)
     if not radius < 1.0:
         raise UnstableGainError(
             f"the gain at period {period_s:g} s, horizon {horizon} is not stabilising "
             f"(closed-loop spectral radius {radius:.6f} >= 1); lengthen the horizon or the period"
         )
-    return Gain(tuple(float(v) for v in k[0]), period_s, horizon, lambda_, radius)  # type: ignore[arg-type]
+    nu = horizon if control_horizon is None else control_horizon
+    return Gain(tuple(float(v) for v in k[0]), period_s, horizon, lambda_, radius,  # type: ignore[arg-type]
+                nu)

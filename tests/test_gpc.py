@@ -20,6 +20,7 @@ from gpcd.gpc import (
     UnstableGainError,
     compute_gain,
     extended_model,
+    riccati_gain,
     spectral_radius,
     terminal_matrix,
 )
@@ -218,3 +219,68 @@ def test_long_horizon_trends() -> None:
     assert wheel[0] > wheel[1] > wheel[2]
     assert wheel[2] < 0.05 * wheel[0]
     assert radii[0] < radii[1] < radii[2] < 1.0
+
+
+def batch_gain(a: np.ndarray, b: np.ndarray, c: np.ndarray, q: np.ndarray, lam: float, n: int,
+               nu: int) -> np.ndarray:
+    """K for Nu moves (Δu(k+j) = 0 for j ≥ Nu) from the condensed criterion of eq (5) with the
+    terminal weight, as one least-squares problem: the residual stacks y(k+1 … k+N) = L x + G ΔU,
+    √λ ΔU and Q^½ x(k+N) = Q^½ (Aᴺ x + C̄ ΔU); K_i = −ΔU(k) for x = e_i."""
+    nx = a.shape[0]
+    powers = [np.eye(nx)]
+    for _ in range(n):
+        powers.append(powers[-1] @ a)
+    g = np.zeros((n, nu))
+    for j in range(1, n + 1):  # y(k+j) = C A^j x + Σ_{i<min(j,Nu)} C A^{j−1−i} B Δu(k+i)
+        for i in range(min(j, nu)):
+            g[j - 1, i] = (c @ powers[j - 1 - i] @ b).item()
+    big_l = np.vstack([c @ powers[j] for j in range(1, n + 1)])
+    c_bar = np.hstack([powers[n - 1 - i] @ b for i in range(nu)])
+    q_half = np.sqrt(q)  # Q is diagonal here
+    lhs = np.vstack([g, np.sqrt(lam) * np.eye(nu), q_half @ c_bar])
+    k = np.zeros(nx)
+    for i in range(nx):
+        rhs = -np.concatenate([big_l[:, i], np.zeros(nu), q_half @ powers[n][:, i]])
+        k[i] = -np.linalg.lstsq(lhs, rhs, rcond=None)[0][0]
+    return k
+
+
+@pytest.mark.parametrize(("horizon", "moves", "weights"), [
+    (12, 1, (1.0, 1.0, 1.0)), (12, 3, (1.0, 1.0, 1.0)), (20, 5, (1.0, 1.0, 1.0)),
+    (40, 1, (1.0, 1.0, 1.0)), (40, 10, (1.0, 1.0, 1.0)), (40, 39, (2.0, 0.5, 3.0, 1.0)),
+    (30, 30, (1.0, 1.0, 1.0)),
+])
+def test_control_horizon_gain_equals_batch_least_squares(horizon: int, moves: int,
+                                                         weights: tuple[float, ...]) -> None:
+    """Nu < N: the recursion with no input over the last N − Nu stages equals the condensed
+    least squares of the same criterion built here (T = 10 ms, where that is well-conditioned).
+    Short horizons give gains that do not stabilise (refused by compute_gain): the recursion is
+    compared there, the stable gain as well at N = 40 (Nu = 1 there does not stabilise either)."""
+    a, b, c = extended(0.01)
+    reference = batch_gain(a, b, c, diag_q(weights), 40.0, horizon, moves)
+    a_e, b_e, c_e = extended_model(*discrete_model(PlantParams(), 0.01))
+    k = riccati_gain(a_e, b_e, c_e, terminal_matrix(weights), 40.0, horizon, moves)[0]
+    np.testing.assert_allclose(k, reference, rtol=1e-8, atol=0.0)
+    if (horizon, moves) != (40, 1) and horizon >= 40:
+        gain = compute_gain(PlantParams(), 0.01, horizon, 40.0, weights, control_horizon=moves)
+        assert gain.K == tuple(k) and gain.control_horizon == moves
+
+
+def test_control_horizon_changes_the_gain_and_n_reproduces_it() -> None:
+    """Nu = N is today's gain (the paper's, bit for bit, and the batch reference's); Nu < N is
+    another gain."""
+    full = compute_gain(PlantParams(), 0.01, 40, 40.0, control_horizon=40)
+    assert full.K == compute_gain(PlantParams(), 0.01, 40, 40.0).K
+    np.testing.assert_allclose(full.K, PAPER_K, rtol=5e-6)
+    a, b, c = extended(0.01)
+    np.testing.assert_allclose(batch_gain(a, b, c, diag_q((1.0, 1.0, 1.0)), 40.0, 40, 40),
+                               PAPER_K, rtol=5e-6)
+    short = np.array(compute_gain(PlantParams(), 0.01, 40, 40.0, control_horizon=5).K)
+    assert np.max(np.abs(short - np.array(PAPER_K)) / np.abs(np.array(PAPER_K))) > 1e-2
+
+
+def test_control_horizon_outside_one_to_n_is_refused() -> None:
+    """Nu must lie in 1 … N (the config bounds it the same way)."""
+    for moves in (0, 41):
+        with pytest.raises(ValueError, match="control horizon"):
+            compute_gain(PlantParams(), 0.01, 40, 40.0, control_horizon=moves)

@@ -25,7 +25,8 @@ def main(args: argparse.Namespace) -> int:
                     "closed_loop_spectral_radius": gain.spectral_radius})
         return EXIT_OK
     kind = config.controller.kind
-    horizon = "infinite horizon" if kind == "lqr" else f"N = {gain.horizon}"
+    horizon = ("infinite horizon" if kind == "lqr" else f"N = {gain.horizon}"
+               + (f", Nu = {gain.control_horizon}" if gain.control_horizon != gain.horizon else ""))
     print(f"{kind.upper()} gain, T = {gain.period_s:g} s, {horizon}, lambda = {gain.lambda_:g}")
     print("  Delta u = -K x,  x = [theta1 rad, theta1_dot rad/s, theta2_dot rad/s, u(k-1) N m]")
     for name, k in zip(STATE_NAMES, gain.K):
