@@ -1,4 +1,5 @@
-"""``controller``: the law (GPC of eq 13 or the LQR baseline), its period, horizon and weights."""
+"""``controller``: the law (GPC of eq 13, its constrained form, or the LQR baseline), its period,
+horizons and weights, and the constrained law's bounds."""
 
 from __future__ import annotations
 
@@ -7,13 +8,15 @@ from dataclasses import dataclass
 from gpcd.configreader import Section
 from gpcd.model import PlantModel
 
-CONTROLLER_KINDS = ("gpc", "lqr")
+CONTROLLER_KINDS = ("gpc", "cgpc", "lqr")
 EXCITATION_KINDS = ("prbs",)
 MAX_EXCITATION_SHARE = 0.2
 """``controller.excitation.amplitude_nm`` at most this share of the torque limit: the excitation
 rides on the law's command and must leave it the rest to balance with."""
 MAX_HORIZON = 100_000
 """A horizon beyond this is a typo, not a design: the gain's recursion would take minutes."""
+MAX_QP_ITERATIONS = 10_000
+"""``controller.constraints.max_iterations`` at most this: a cap is a bound on the cycle's work."""
 MAX_POLE_PERIOD = 5.0
 """The open-loop unstable pole √(m̄l g / I) [rad/s] times ``controller.period_s`` at most: the
 body's divergence over one period (e^{pT}, 148 here; 1.09 on the paper's rig at T = 10 ms)."""
@@ -32,12 +35,25 @@ class ExcitationConfig:
 
 
 @dataclass(frozen=True)
+class ConstraintsConfig:
+    """``controller.constraints`` of ``kind: cgpc`` (:mod:`gpcd.cgpc`): the torque limit is always
+    a hard bound on every predicted u(k+j); ``wheel_speed_rad_s`` [rad/s], when set, a soft bound on
+    every predicted |θ̇2(k+j)|; ``max_iterations`` caps the QP solver's iterations per cycle (past
+    it, that cycle applies the clamped unconstrained law, counted as a fallback)."""
+
+    wheel_speed_rad_s: float | None = None
+    max_iterations: int = 1000
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     """§3.2: N1 = 1, Np = Nu = ``horizon``; λ; the terminal weight Q (3 or 4 diagonal entries).
 
-    ``kind: gpc`` is the paper's law (eq 13); ``kind: lqr`` the infinite-horizon discrete LQR on
-    the same extended model with stage weight CᵀC + diag(terminal_weight) and R = λ (``horizon``
-    unused), the baseline of :mod:`gpcd.lqr`.
+    ``kind: gpc`` is the paper's law (eq 13); ``kind: cgpc`` minimises the same criterion each
+    cycle as a QP under ``constraints`` (:mod:`gpcd.cgpc`); ``kind: lqr`` the infinite-horizon
+    discrete LQR on the same extended model with stage weight CᵀC + diag(terminal_weight) and
+    R = λ (``horizon`` unused), the baseline of :mod:`gpcd.lqr`. ``control_horizon`` is Nu
+    (Δu = 0 after Nu moves; None: Nu = N); the LQR refuses it.
     """
 
     kind: str = "gpc"
@@ -47,6 +63,15 @@ class ControllerConfig:
     terminal_weight: tuple[float, ...] = (1.0, 1.0, 1.0)
     excitation: ExcitationConfig | None = None
     """None: no excitation (the default)."""
+    control_horizon: int | None = None
+    """Nu, 1 … ``horizon``; None: Nu = N (the paper's)."""
+    constraints: ConstraintsConfig | None = None
+    """``kind: cgpc`` only; None for the other kinds (and the defaults for cgpc when absent)."""
+
+    @property
+    def moves(self) -> int:
+        """Nu: ``control_horizon``, else ``horizon``."""
+        return self.horizon if self.control_horizon is None else self.control_horizon
 
 
 def _excitation(s: Section, control_period_s: float) -> ExcitationConfig:
@@ -61,15 +86,34 @@ def _excitation(s: Section, control_period_s: float) -> ExcitationConfig:
     return value
 
 
+def _constraints(s: Section) -> ConstraintsConfig:
+    d = ConstraintsConfig()
+    value = ConstraintsConfig(
+        wheel_speed_rad_s=s.optional_number("wheel_speed_rad_s", above=0.0, maxval=1e5),
+        max_iterations=s.integer("max_iterations", d.max_iterations, minval=1,
+                                 maxval=MAX_QP_ITERATIONS),
+    )
+    s.finish()
+    return value
+
+
 def read_controller(s: Section) -> ControllerConfig:
     """The ``controller`` section; the period against the plant is :func:`check_pole_period`'s,
     the excitation against the torque limit :func:`check_excitation`'s."""
     d = ControllerConfig()
+    kind = s.choice("kind", d.kind, CONTROLLER_KINDS)
     period_s = s.number("period_s", d.period_s, minval=1e-5, maxval=1.0)
+    horizon = s.integer("horizon", d.horizon, minval=1, maxval=MAX_HORIZON)
+    if kind == "lqr" and s.has("control_horizon"):
+        raise s.error("control_horizon", "does not apply to kind lqr (its horizon is infinite)")
+    if kind != "cgpc" and s.has("constraints"):
+        raise s.error("constraints", f"apply to kind cgpc only, not {kind}")
     return ControllerConfig(
-        kind=s.choice("kind", d.kind, CONTROLLER_KINDS),
+        kind=kind,
         period_s=period_s,
-        horizon=s.integer("horizon", d.horizon, minval=1, maxval=MAX_HORIZON),
+        horizon=horizon,
+        control_horizon=s.optional_integer("control_horizon", minval=1, maxval=horizon),
+        constraints=_constraints(s.section("constraints")) if kind == "cgpc" else None,
         lambda_=s.number("lambda", d.lambda_, minval=1e-6, maxval=1e9),
         terminal_weight=s.numbers("terminal_weight", d.terminal_weight, lengths=(3, 4), minval=0.0,
                                   maxval=1e9),

@@ -1,0 +1,99 @@
+"""The constrained GPC's law in the control step: the programme of :mod:`gpcd.cgpc` solved each
+cycle by DAQP (a dense dual active-set solver made for embedded MPC; the ``cgpc`` extra).
+
+Per cycle: the bounds move with x(k) (one matrix-vector product into preallocated buffers). When
+the unconstrained plan (v = 0, the gpc command) already meets every bound, it is the optimum and
+no solve is run. Otherwise DAQP's workspace, set up once, is updated with the bounds and
+warm-started from the last cycle's working set, which DAQP keeps with its factorisation. (Shifting
+that set by one step costs more than it saves: handed a working set, DAQP refactorises it; measured
+from 16.7° at 1 N m, N = 100, the same iterations and a step p50 of 129 µs against 54 µs.) A cold
+solve starts from the empty set. A solve that fails or hits ``max_iterations`` applies the clamped
+unconstrained law that cycle and is counted in :attr:`ConstrainedLaw.fallbacks`.
+
+DAQP's Python binding allocates per solve: the solution and multiplier arrays and an info dict
+(tests/bench/cgpc_solve.py measures it); nothing else here allocates per call.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gpcd.cgpc import CondensedQp
+
+
+"""DAQP's sense bit: the active side is the lower bound."""
+
+
+class ConstrainedLaw:
+    """Δu(k) of the constrained criterion for x_e(k) = [θ1, θ̇1, θ̇2, u(k−1)]."""
+
+    __slots__ = ("qp", "model", "k0", "k1", "k2", "k3", "scale0", "x", "off", "bu", "bl",
+                 "sense", "warm", "fallbacks", "solves", "iterations", "z")
+
+    def __init__(self, qp: CondensedQp, max_iterations: int) -> None:
+        import daqp  # the cgpc extra: imported only when cgpc is configured
+
+        self.qp = qp
+        self.k0, self.k1, self.k2, self.k3 = (float(v) for v in qp.gains[0])
+        self.scale0 = float(qp.scale[0])
+        m = qp.matrix.shape[0]
+        self.x = np.zeros(4)
+        self.off = np.zeros(m)
+        self.bu = qp.upper.copy()
+        self.bl = qp.lower.copy()
+        self.sense = np.zeros(m, dtype=np.int32)
+        """All zero: the empty working set a cold solve starts from."""
+        self.model = daqp.Model()
+        flag, _ = self.model.setup(qp.hessian, qp.linear, qp.matrix, self.bu, self.bl,
+                                   self.sense)
+        if flag < 0:
+            raise RuntimeError(f"DAQP refused the condensed programme (exit flag {flag})")
+        self.model.settings = {"iter_limit": max_iterations}
+        self.warm = False
+        self.fallbacks = 0
+        """Cycles that applied the clamped unconstrained law: the solver failed or hit its cap."""
+        self.solves = 0
+        """Cycles that ran the solver (the others met every bound unconstrained)."""
+        self.iterations = 0
+        """The last solve's iterations."""
+        self.z: np.ndarray | None = None
+        """The last solve's solution (scaled variables), None after an unconstrained cycle."""
+
+    def reset(self) -> None:
+        """Forget the working set (a new run, or after a fault)."""
+        self.warm = False
+        self.z = None
+
+    def delta_u(self, th1: float, w1: float, w2: float, u_prev: float) -> float:
+        """Δu(k) [N m]: the first move of the constrained optimum (or of the unconstrained law
+        when every bound holds without constraint, or on a fallback)."""
+        unconstrained = -(self.k0 * th1 + self.k1 * w1 + self.k2 * w2 + self.k3 * u_prev)
+        x = self.x
+        x[0] = th1
+        x[1] = w1
+        x[2] = w2
+        x[3] = u_prev
+        qp = self.qp
+        np.dot(qp.offset, x, out=self.off)
+        np.subtract(qp.upper, self.off, out=self.bu)
+        np.subtract(qp.lower, self.off, out=self.bl)
+        if self.bu.min() >= 0.0 and self.bl.max() <= 0.0:
+            self.warm = False
+            self.z = None
+            return unconstrained
+        model = self.model
+        if self.warm:  # DAQP keeps the last working set and its factorisation
+            model.update(bupper=self.bu, blower=self.bl)
+        else:  # an empty working set
+            model.update(bupper=self.bu, blower=self.bl, sense=self.sense)
+        z, _, flag, info = model.solve()
+        self.solves += 1
+        self.iterations = info["iterations"]
+        if flag <= 0:
+            self.fallbacks += 1
+            self.warm = False
+            self.z = None
+            return unconstrained
+        self.warm = True
+        self.z = z
+        return unconstrained + self.scale0 * float(z[0])
