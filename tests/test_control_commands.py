@@ -215,6 +215,9 @@ def test_human_status_shows_torque_dry_run_work_and_warnings(
     out = capsys.readouterr().out
     assert "dry run      yes" in out and "warning: CAN error-passive" in out
     assert "telemetry    none" in out
+    assert "qp fallbacks" not in out  # null: not cgpc
+    print_status(_status_answer(qp_fallbacks=3))
+    assert "qp fallbacks 3 cycles" in capsys.readouterr().out
 
 
 def _as_nobody(args: list[str]) -> tuple[int, str]:

@@ -468,3 +468,17 @@ def test_the_wiring_has_true_state_columns_only_when_the_plant_provides_them() -
     without = wire(cfg, rig, gain, Supervisor(armed=True), ring_rows=8, now_ns=0)
     assert without.ring.columns == BASE_COLUMNS and without.truth is None
     assert without.ring.capacity == 8 and without.step.supervisor is without.supervisor
+
+
+def test_status_counts_the_constrained_law_s_fallbacks(tmp_path: Path) -> None:
+    """``qp_fallbacks`` is null for gpc and, for cgpc, the cycles its QP hit the cap (1 here)."""
+    h = Harness(tmp_path)
+    h.cycles(3)
+    assert h.requests.handle({"cmd": "status"})["qp_fallbacks"] is None
+    cfg = make_config(controller={"kind": "cgpc", "horizon": 100,
+                                  "constraints": {"max_iterations": 1}},
+                      motor={"torque_per_volt": 0.1, "voltage_limit": 10},
+                      sim={"initial_tilt_deg": 12.0})
+    h = Harness(tmp_path / "cgpc", cfg)
+    h.cycles(3)
+    assert h.requests.handle({"cmd": "status"})["qp_fallbacks"] >= 1

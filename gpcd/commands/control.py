@@ -117,6 +117,9 @@ def print_status(answer: dict[str, Any]) -> None:
         print(f"torque       {torque:+.4f} N*m commanded")
     print(f"cycles       {answer['cycles']} at {answer['period_s']:g} s, "
           f"{answer['overruns']} overruns, up {answer['uptime_s']:.1f} s")
+    if answer.get("qp_fallbacks") is not None:  # controller.kind cgpc
+        print(f"qp fallbacks {answer['qp_fallbacks']} cycles (the QP failed or hit its cap: "
+              "the clamped gpc law applied)")
     print(f"wake latency {_us(answer['wake_latency_us'])}")
     if answer.get("work_us"):
         print(f"work         {_us(answer['work_us'])}")

@@ -117,6 +117,7 @@ class ControlRequests:
             "work_us": percentiles(st.work_us(first)),
             "theta1_deg": math.degrees(theta1) if math.isfinite(theta1) else None,
             "torque_nm": self.work.u_nm,
+            "qp_fallbacks": None if self.work.step.law is None else self.work.step.qp_fallbacks,
             "dry_run": self.dry_run,
             "uptime_s": round((self.clock() - self.started_ns) * 1e-9, 3),
             "period_s": self.config.controller.period_s,

@@ -58,12 +58,13 @@ class Cycle:
             self.ring.put(cycle, t_s, st.theta1, st.theta1_dot, st.estimator.theta2,
                           st.theta2_dot, self.u_nm, self.u_nm * self.volts_per_nm,
                           wake_latency_us, work_us, self.supervisor.state, bad,
-                          excitation=st.excitation_nm)
+                          excitation=st.excitation_nm, qp_fallbacks=st.qp_fallbacks)
         else:
             self.ring.put(cycle, t_s, st.theta1, st.theta1_dot, st.estimator.theta2,
                           st.theta2_dot, self.u_nm, self.u_nm * self.volts_per_nm,
                           wake_latency_us, work_us, self.supervisor.state, bad,
-                          truth.theta1, truth.theta1_dot, truth.theta2_dot, st.excitation_nm)
+                          truth.theta1, truth.theta1_dot, truth.theta2_dot, st.excitation_nm,
+                          st.qp_fallbacks)
 
 
 def wire(config: Config, drivers: Drivers, gain: Gain, supervisor: Supervisor, *,

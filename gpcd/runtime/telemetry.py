@@ -16,10 +16,11 @@ from gpcd.runtime import safefile
 from gpcd.safety import STATE_NAMES
 
 BASE_COLUMNS = ("cycle", "t", "theta1", "theta1_dot", "theta2", "theta2_dot", "u", "voltage",
-                "wake_latency_us", "work_us", "state", "bad_bytes", "excitation")
+                "wake_latency_us", "work_us", "state", "bad_bytes", "excitation", "qp_fallbacks")
 TRUTH_COLUMNS = ("theta1_true", "theta1_dot_true", "theta2_dot_true")
 _STATE_COLUMN = BASE_COLUMNS.index("state")
-_INT_COLUMNS = frozenset((BASE_COLUMNS.index("cycle"), BASE_COLUMNS.index("bad_bytes")))
+_INT_COLUMNS = frozenset((BASE_COLUMNS.index("cycle"), BASE_COLUMNS.index("bad_bytes"),
+                          BASE_COLUMNS.index("qp_fallbacks")))
 
 
 class TelemetryRing:
@@ -37,9 +38,11 @@ class TelemetryRing:
             theta2_dot: float, u: float, voltage: float, wake_latency_us: float,
             work_us: float, state: int, bad_bytes: int,
             theta1_true: float = 0.0, theta1_dot_true: float = 0.0,
-            theta2_dot_true: float = 0.0, excitation: float = 0.0) -> None:
+            theta2_dot_true: float = 0.0, excitation: float = 0.0,
+            qp_fallbacks: int = 0) -> None:
         """Store one cycle's record; the oldest row is overwritten when the ring is full.
-        ``excitation``: the share of ``u`` that is ``controller.excitation``'s [N m]."""
+        ``excitation``: the share of ``u`` that is ``controller.excitation``'s [N m];
+        ``qp_fallbacks``: cgpc's cycles since start that applied the clamped unconstrained law."""
         s = self.slots
         i = (self.written % self.capacity) * self.width
         s[i] = cycle
@@ -55,10 +58,11 @@ class TelemetryRing:
         s[i + 10] = state
         s[i + 11] = bad_bytes
         s[i + 12] = excitation
-        if self.width > 13:
-            s[i + 13] = theta1_true
-            s[i + 14] = theta1_dot_true
-            s[i + 15] = theta2_dot_true
+        s[i + 13] = qp_fallbacks
+        if self.width > 14:
+            s[i + 14] = theta1_true
+            s[i + 15] = theta1_dot_true
+            s[i + 16] = theta2_dot_true
         self.written += 1
 
     def row(self, n: int) -> list[float]:
