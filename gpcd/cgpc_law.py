@@ -28,7 +28,7 @@ class ConstrainedLaw:
     """Δu(k) of the constrained criterion for x_e(k) = [θ1, θ̇1, θ̇2, u(k−1)]."""
 
     __slots__ = ("qp", "model", "k0", "k1", "k2", "k3", "scale0", "x", "off", "bu", "bl",
-                 "sense", "warm", "fallbacks", "solves", "iterations", "z")
+                 "sense", "violated", "zero", "warm", "fallbacks", "solves", "iterations", "z")
 
     def __init__(self, qp: CondensedQp, max_iterations: int) -> None:
         import daqp  # the cgpc extra: imported only when cgpc is configured
@@ -41,6 +41,8 @@ class ConstrainedLaw:
         self.off = np.zeros(m)
         self.bu = qp.upper.copy()
         self.bl = qp.lower.copy()
+        self.violated = np.zeros(m, dtype=bool)
+        self.zero = np.zeros(())
         self.sense = np.zeros(m, dtype=np.int32)
         """All zero: the empty working set a cold solve starts from."""
         self.model = daqp.Model()
@@ -77,7 +79,11 @@ class ConstrainedLaw:
         np.dot(qp.offset, x, out=self.off)
         np.subtract(qp.upper, self.off, out=self.bu)
         np.subtract(qp.lower, self.off, out=self.bl)
-        if self.bu.min() >= 0.0 and self.bl.max() <= 0.0:
+        # (reductions such as .min() allocate ~1 kB per call; a comparison into a buffer and a
+        # count do not)
+        viol, zero = self.violated, self.zero
+        if not (np.count_nonzero(np.less(self.bu, zero, out=viol))
+                or np.count_nonzero(np.greater(self.bl, zero, out=viol))):
             self.warm = False
             self.z = None
             return unconstrained
