@@ -77,7 +77,8 @@ class CondensedQp:
 
 def _predictions(a: np.ndarray, b: np.ndarray, gains: np.ndarray, horizon: int
                  ) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """x(k+j) = Φ_j x(k) + Γ_j v for j = 0 … N under Δu(k+j) = −K_j x(k+j) + v_j (j < Nu), 0 after."""
+    """x(k+j) = Φ_j x(k) + Γ_j v for j = 0 … N under Δu(k+j) = −K_j x(k+j) + v_j (j < Nu),
+    0 after."""
     nx, nu = a.shape[0], gains.shape[0]
     phi, gam = np.eye(nx), np.zeros((nx, nu))
     phis, gams = [phi], [gam]
@@ -119,8 +120,8 @@ def condense(plant: PlantModel, period_s: float, horizon: int, lambda_: float,
     pu_z = np.array([in_z(gams[j + 1][3]) for j in range(horizon)])
     pw = np.array([phis[j][2] for j in range(1, horizon + 1)])
     pw_z = np.array([in_z(gams[j][2]) for j in range(1, horizon + 1)])
-    rows, offsets, upper, lower = [pu_z[:nu]], [pu[:nu]], [np.full(nu, torque_limit_nm)], \
-        [np.full(nu, -torque_limit_nm)]
+    rows, offsets = [pu_z[:nu]], [pu[:nu]]
+    upper, lower = [np.full(nu, torque_limit_nm)], [np.full(nu, -torque_limit_nm)]
     linear = np.zeros(n)
     if slack:
         assert wheel_speed_rad_s is not None
@@ -131,8 +132,8 @@ def condense(plant: PlantModel, period_s: float, horizon: int, lambda_: float,
         last[0, nu] = 1.0  # s ≥ 0
         rows += [up, down, last]
         offsets += [pw, pw, np.zeros((1, 4))]
-        upper += [np.full(horizon, wheel_speed_rad_s), np.full(horizon, INF), [INF]]
-        lower += [np.full(horizon, -INF), np.full(horizon, -wheel_speed_rad_s), [0.0]]
+        upper += [np.full(horizon, wheel_speed_rad_s), np.full(horizon, INF), np.full(1, INF)]
+        lower += [np.full(horizon, -INF), np.full(horizon, -wheel_speed_rad_s), np.zeros(1)]
         linear[nu] = SLACK_LINEAR * scale[nu]
     return CondensedQp(
         hessian=np.eye(n), linear=linear, matrix=np.ascontiguousarray(np.vstack(rows)),

@@ -21,9 +21,6 @@ import numpy as np
 from gpcd.cgpc import CondensedQp
 
 
-"""DAQP's sense bit: the active side is the lower bound."""
-
-
 class ConstrainedLaw:
     """Δu(k) of the constrained criterion for x_e(k) = [θ1, θ̇1, θ̇2, u(k−1)]."""
 

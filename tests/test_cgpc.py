@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.optimize import lsq_linear
 
-from gpcd.cgpc import condense, plain_hessian
+from gpcd.cgpc import CondensedQp, condense, plain_hessian
 from gpcd.cgpc_law import ConstrainedLaw
 from gpcd.config import parse
 from gpcd.configreader import ConfigError
@@ -34,19 +34,21 @@ PLANT = PlantParams()
 
 
 def qp_of(horizon: int = 100, moves: int | None = None, limit: float = 1.0,
-          wheel: float | None = None, period_s: float = 0.01):  # type: ignore[no-untyped-def]
+          wheel: float | None = None, period_s: float = 0.01) -> CondensedQp:
     return condense(PLANT, period_s, horizon, 40.0, (1.0, 1.0, 1.0), moves or horizon, limit,
                     wheel)
 
 
-def plan(qp, x: np.ndarray, z: np.ndarray | None, period_s: float = 0.01
-         ) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[no-untyped-def]
+def plan(qp: CondensedQp, x: np.ndarray, z: np.ndarray | None, period_s: float = 0.01
+         ) -> tuple[np.ndarray, np.ndarray]:
     """u(k … k+N−1) and θ̇2(k+1 … k+N) of the law's plan, simulated on the test's own model:
     Δu(k+j) = −K_j x(k+j) + v_j for j < Nu, 0 after (v = 0 for an unconstrained cycle)."""
     a, b, _ = extended(period_s)
     n = qp.predict_u.shape[0]
     v = np.zeros(qp.moves) if z is None else qp.scale[:qp.moves] * z[:qp.moves]
-    us, ws, xj = [], [], x.copy()
+    us: list[float] = []
+    ws: list[float] = []
+    xj = x.copy()
     for j in range(n):
         du = (-qp.gains[j] @ xj + v[j]) if j < qp.moves else 0.0
         xj = a @ xj + b[:, 0] * du
