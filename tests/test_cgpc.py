@@ -248,3 +248,29 @@ def test_packaged_cgpc_config() -> None:
     c = cfg.controller
     assert (c.kind, c.horizon, c.moves, c.lambda_) == ("cgpc", 100, 100, 40.0)
     assert cfg.safety.max_wheel_speed_rad_s == 1500.0
+
+
+def test_configured_control_horizon_sets_the_gpc_gain() -> None:
+    """``controller.control_horizon`` reaches the gain of kind gpc (and cgpc's fallback)."""
+    for kind in ("gpc", "cgpc"):
+        cfg = parse(f"controller: {{kind: {kind}, horizon: 60, control_horizon: 12}}\n", "<t>")
+        assert gain_for(cfg).K == compute_gain(PLANT, 0.01, 60, 40.0, control_horizon=12).K
+    assert gain_for(parse("controller: {horizon: 60}\n", "<t>")).K \
+        == compute_gain(PLANT, 0.01, 60, 40.0).K
+
+
+def test_the_law_retains_nothing_per_call() -> None:
+    """Over 2000 calls, solving and not, the interpreter's allocated blocks stay flat: what DAQP's
+    binding allocates per solve (the solution it returns) replaces the last one."""
+    import sys
+
+    law = ConstrainedLaw(qp_of(100, limit=1.0, wheel=400.0), 1000)
+    states = [state(16.0 - 0.001 * i, 0.0, 300.0) for i in range(10)] + [state(0.5)] * 10
+    for x in states:
+        law.delta_u(*x)
+    before = sys.getallocatedblocks()
+    for _ in range(100):
+        for x in states:
+            law.delta_u(*x)
+    assert law.solves > 1000
+    assert sys.getallocatedblocks() - before <= 5
