@@ -5,8 +5,9 @@ Per cycle: the bounds move with x(k) (one matrix-vector product into preallocate
 the unconstrained plan (v = 0, the gpc command) already meets every bound, it is the optimum and
 no solve is run. Otherwise DAQP's workspace, set up once, is updated with the bounds and
 warm-started from the last cycle's working set, which DAQP keeps with its factorisation. (Shifting
-that set by one step costs more than it saves: handed a working set, DAQP refactorises it; measured
-from 16.7° at 1 N m, N = 100, the same iterations and a step p50 of 129 µs against 54 µs.) A cold
+that set by one step costs more than it saves: handed a working set, DAQP refactorises it; in a
+development run from 16.7° at 1 N m, N = 100, the same iterations, a step p50 of 129 µs against
+54 µs.) A cold
 solve starts from the empty set. A solve that fails or hits ``max_iterations`` applies the clamped
 unconstrained law that cycle and is counted in :attr:`ConstrainedLaw.fallbacks`.
 
