@@ -21,6 +21,9 @@ def gain_for(config: Config) -> Gain:
     refused as :class:`GainRefused`, a :class:`ConfigError` naming the config file.
     """
     c = config.controller
+    if c.kind != "lqr" and c.moves > c.horizon:  # a config changed after reading (a sweep's N)
+        raise GainRefused(config.source, "controller.control_horizon",
+                          f"{c.moves} moves exceed the horizon {c.horizon}")
     try:
         if c.kind == "lqr":
             return compute_lqr_gain(config.plant, c.period_s, c.lambda_, c.terminal_weight)

@@ -274,3 +274,15 @@ def test_the_law_retains_nothing_per_call() -> None:
             law.delta_u(*x)
     assert law.solves > 1000
     assert sys.getallocatedblocks() - before <= 5
+
+
+def test_a_horizon_changed_below_the_control_horizon_is_refused_by_key() -> None:
+    """A config changed after reading (a sweep over N) with Nu > N: refused naming the key."""
+    from dataclasses import replace
+
+    from gpcd.gain import GainRefused
+
+    cfg = parse("controller: {kind: cgpc, horizon: 60, control_horizon: 30}\n", "c.yaml")
+    short = replace(cfg, controller=replace(cfg.controller, horizon=20))
+    with pytest.raises(GainRefused, match="controller.control_horizon: 30 moves exceed"):
+        gain_for(short)
