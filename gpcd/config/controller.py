@@ -47,7 +47,8 @@ class ConstraintsConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """§3.2: N1 = 1, Np = Nu = ``horizon``; λ; the terminal weight Q (3 or 4 diagonal entries).
+    """§3.2: N1 = 1, Np = ``horizon``, Nu = :attr:`moves` (the paper's Nu = Np); λ; the terminal
+    weight Q (3 or 4 diagonal entries).
 
     ``kind: gpc`` is the paper's law (eq 13); ``kind: cgpc`` minimises the same criterion each
     cycle as a QP under ``constraints`` (:mod:`gpcd.cgpc`); ``kind: lqr`` the infinite-horizon
@@ -66,7 +67,7 @@ class ControllerConfig:
     control_horizon: int | None = None
     """Nu, 1 … ``horizon``; None: Nu = N (the paper's)."""
     constraints: ConstraintsConfig | None = None
-    """``kind: cgpc`` only; None for the other kinds (and the defaults for cgpc when absent)."""
+    """Set for ``kind: cgpc`` (its defaults when the section is absent), None for the others."""
 
     @property
     def moves(self) -> int:
