@@ -162,7 +162,9 @@ def test_simulate_json_on_config_sim_yaml_is_unchanged(cli: Cli) -> None:
     existed, to the last bit."""
     r = cli(["simulate", "--config", ROOT / "config" / "sim.yaml", "--json"])
     assert r.status == 0
-    assert json.loads(r.out) == {
+    summary = json.loads(r.out)
+    assert summary.pop("torque_ripple_nm") < 1e-12  # added later: the torque at rest
+    assert summary == {
         "stable": True, "final_tilt_deg": -4.584078074852692e-24, "settling_time_s": 1.0,
         "peak_torque_nm": 1.9489050104454235, "peak_wheel_speed_rad_s": 661.0107634165652,
         "steps": 1000, "fault": None}

@@ -9,6 +9,7 @@ import json
 import math
 from collections.abc import Callable
 from pathlib import Path
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -21,8 +22,8 @@ from gpcd.tools.simulate import SimRun, run
 Cli = Callable[[list[Any]], Any]
 """The ``cli`` fixture of conftest.py: runs gpcd in-process, returns (status, out, err)."""
 
-SUMMARY_KEYS = {"stable", "final_tilt_deg", "settling_time_s", "peak_torque_nm",
-                "peak_wheel_speed_rad_s", "steps", "fault"}
+SUMMARY_KEYS = {"stable", "final_tilt_deg", "torque_ripple_nm", "settling_time_s",
+                "peak_torque_nm", "peak_wheel_speed_rad_s", "steps", "fault"}
 CSV_COLUMNS = ("cycle", "t", "theta1", "theta1_dot", "theta2_dot", "u", "voltage",
                "wake_latency_us", "work_us", "state", "theta1_true", "theta1_dot_true",
                "theta2_dot_true")
@@ -197,6 +198,47 @@ def test_stable_means_the_whole_last_second() -> None:
     assert np.max(np.abs(np.degrees(c["theta1_true"][last]))) > 0.5
     assert abs(r.summary.final_tilt_deg) < 0.5 and r.summary.fault is None
     assert r.summary.stable is False
+
+
+LQR = "controller: {kind: lqr, lambda: 40, terminal_weight: [1, 1, 1]}\n"
+
+
+def test_a_limit_cycle_is_not_stable() -> None:
+    """LQR at ΔI = −0.36 from 18° (closed-loop spectral radius 1.045 on that plant) stays within
+    0.26° while its torque swings from rail to rail: no fault, tilt inside the band, not stable."""
+    r = simulate(10.0, "inertia_error: -0.36", LQR)
+    c, s = r.columns, r.summary
+    last = c["t"] > c["t"][-1] - 1.0
+    assert np.max(np.abs(np.degrees(c["theta1_true"][last]))) <= 0.5 and s.fault is None
+    assert s.torque_ripple_nm == pytest.approx(np.ptp(c["u"][last]))
+    assert s.torque_ripple_nm == pytest.approx(5.0)  # ±2.5 N m, the limit
+    assert s.stable is False
+
+
+def test_a_slow_genuine_recovery_is_stable() -> None:
+    """LQR at ΔI = −0.30 still converges at 10 s (ripple ~0.08 N m, 3 % of the limit): stable,
+    as is GPC's recovery, whose torque is at rest (no ripple)."""
+    r = simulate(10.0, "inertia_error: -0.30", LQR)
+    assert 0.0 < r.summary.torque_ripple_nm < 0.1 * 2.5 and r.summary.stable
+    nominal = simulate(5.0).summary
+    assert nominal.stable and nominal.torque_ripple_nm < 1e-6
+
+
+@pytest.mark.parametrize("config", ["sim.yaml", "paper-5.2-pushes.yaml",
+                                    "bias-calibration.yaml"])
+def test_realistic_sensors_at_rest_are_stable(config: str) -> None:
+    """Quantised, noisy sensors make u chatter at rest (~0.1 N m peak-to-peak, ~13 % of the
+    0.83 N m drive): a genuine rest is still stable; the chatter is within the allowance."""
+    from gpcd.config import load
+    from gpcd.tools.simulate import REST_CHATTER_NM
+
+    base = load(Path(__file__).parent.parent / "config" / config)
+    cfg = replace(base, sim=replace(base.sim, sensors="realistic",
+                                    initial_tilt_deg=min(base.sim.initial_tilt_deg, 2.0)))
+    s = run(cfg, base.sim.duration_s if config != "sim.yaml" else 5.0,
+            keep_columns=False).summary
+    assert 0.05 < s.torque_ripple_nm < REST_CHATTER_NM
+    assert s.stable
 
 
 @pytest.mark.parametrize("target", ["dir", "file-as-parent"])

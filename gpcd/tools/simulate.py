@@ -28,6 +28,18 @@ from gpcd.safety import FAULT, Supervisor
 SETTLED_DEG = 0.5
 """|θ1| bound [deg] of "settled" and "stable" (paper scenario 1)."""
 
+SETTLED_TORQUE_SHARE = 0.1
+"""The torque has settled when its peak-to-peak over the last second is at most this share of
+the torque limit (plus :data:`REST_CHATTER_NM` with realistic sensors). A limit cycle swings the
+command from rail to rail, 2.0 of the limit (LQR at ΔI = −0.36 from 18°); a genuine recovery
+with ideal sensors leaves ≤ 0.031 (LQR at ΔI = −0.30, still converging), 0 for GPC."""
+
+REST_CHATTER_NM = 0.35
+"""Peak-to-peak [N m] over one second that realistic sensors add to the command at genuine rest:
+twice the worst measured (0.17 N m, any one-second window at rest, 12 seeds of each packaged
+realistic config and of sim.yaml/paper-4.2 with the default sensor model). A noisier
+``sim.sensor_model`` needs it measured again."""
+
 
 @dataclass(frozen=True)
 class SimSummary:
@@ -35,6 +47,8 @@ class SimSummary:
 
     stable: bool
     final_tilt_deg: float
+    torque_ripple_nm: float
+    """Peak-to-peak of the command u [N m] over the last second (see :func:`settled_torque_nm`)."""
     settling_time_s: float | None
     peak_torque_nm: float
     peak_wheel_speed_rad_s: float
@@ -96,7 +110,7 @@ def run(config: Config, duration_s: float, out: str | Path | None = None, *,
             writer = CsvWriter(out, work.ring)
         except OSError as exc:
             raise ConfigError(str(out), "", f"cannot write: {exc.strerror or exc}") from None
-    summary = _Summary(work.ring, period_s, keep_columns)
+    summary = _Summary(work.ring, period_s, keep_columns, settled_torque_nm(config))
     try:
         Loop(period_ns, clock, clock.sleep_until, LoopStats(period_ns, capacity=1)).run(
             _Lockstep(work, n, summary, writer, progress, clock()), first_deadline_ns=clock())
@@ -146,8 +160,10 @@ class _Summary:
     """The figures of :class:`SimSummary`, taken in from the ring a chunk at a time: running
     maxima, the last row outside the settled band, and the last second's tilts."""
 
-    def __init__(self, ring: TelemetryRing, period_s: float, keep_columns: bool) -> None:
+    def __init__(self, ring: TelemetryRing, period_s: float, keep_columns: bool,
+                 settled_torque_nm: float) -> None:
         self.ring = ring
+        self.settled_torque_nm = settled_torque_nm
         self.period_s = period_s
         self.index = {name: j for j, name in enumerate(ring.columns)}
         self.taken = 0
@@ -161,6 +177,7 @@ class _Summary:
         self.tail_rows = int(1.0 / period_s) + 2
         self.tail_t = np.empty(0)
         self.tail_tilt = np.empty(0)
+        self.tail_u = np.empty(0)
         self.final_theta1 = 0.0
         self.kept: list[np.ndarray] | None = [] if keep_columns else None
 
@@ -189,6 +206,7 @@ class _Summary:
                               float(np.max(np.abs(rows[:, ix["theta2_dot_true"]]))))
         self.tail_t = np.concatenate((self.tail_t, t))[-self.tail_rows:]
         self.tail_tilt = np.concatenate((self.tail_tilt, tilt))[-self.tail_rows:]
+        self.tail_u = np.concatenate((self.tail_u, rows[:, ix["u"]]))[-self.tail_rows:]
         self.final_theta1 = float(theta1[-1])
         self.taken = ring.written
 
@@ -200,10 +218,13 @@ class _Summary:
             settling = self.settle_after if self.last_outside + 1 < self.taken else None
         t = self.tail_t
         last_second = t >= t[-1] - 1.0 + 0.5 * self.period_s
-        stable = fault is None and bool(np.max(self.tail_tilt[last_second]) <= SETTLED_DEG)
+        ripple = float(np.ptp(self.tail_u[last_second]))
+        stable = (fault is None and bool(np.max(self.tail_tilt[last_second]) <= SETTLED_DEG)
+                  and ripple <= self.settled_torque_nm)
         return SimSummary(
             stable=stable,
             final_tilt_deg=float(np.degrees(self.final_theta1)),
+            torque_ripple_nm=ripple,
             settling_time_s=settling,
             peak_torque_nm=self.peak_torque,
             peak_wheel_speed_rad_s=self.peak_wheel,
@@ -219,6 +240,17 @@ class _Summary:
         return {name: rows[:, j] for name, j in self.index.items()}
 
 
+def settled_torque_nm(config: Config) -> float:
+    """The largest peak-to-peak [N m] of u over the last second that a stable run may show:
+    :data:`SETTLED_TORQUE_SHARE` of the torque limit, plus :data:`REST_CHATTER_NM` with
+    realistic sensors (their quantised, noisy samples make u chatter at rest)."""
+    limit = config.motor.torque_limit_nm
+    if config.sim.sensors == "realistic":
+        limit = min(limit, config.sim.sensor_model.drive.torque_limit_nm)
+        return SETTLED_TORQUE_SHARE * limit + REST_CHATTER_NM
+    return SETTLED_TORQUE_SHARE * limit
+
+
 def describe(summary: SimSummary) -> str:
     """A readable paragraph of the summary."""
     s = summary
@@ -227,6 +259,7 @@ def describe(summary: SimSummary) -> str:
         f"{'stable' if s.stable else 'NOT stable'} after {s.steps} cycles",
         f"final tilt      {s.final_tilt_deg:+.4f} deg",
         f"settling (0.5°) {settle}",
+        f"torque ripple   {s.torque_ripple_nm:.3f} N m peak-to-peak over the last second",
         f"peak torque     {s.peak_torque_nm:.3f} N m",
         f"peak wheel      {s.peak_wheel_speed_rad_s:.1f} rad/s",
     ]
