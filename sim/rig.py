@@ -60,7 +60,8 @@ class SimRig:
             import numpy as np  # only realistic sensors draw noise (gpcd zero needs none)
 
             rng = np.random.default_rng(sim.seed)
-            self.inclinometer = InclinometerSim(model.inclinometer, rng, self.start_ns)
+            self.inclinometer = InclinometerSim(model.inclinometer, rng, self.start_ns,
+                                              self.plant.theta1)
             self.encoder = EncoderSim(model.encoder, self.start_ns)
             self.drive = DriveSim(model.drive)
         self.next_event_ns = self._next_event()

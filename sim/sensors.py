@@ -70,13 +70,18 @@ class InclinometerSim(_Awaiting):
     decay over the tick, driven by the input's trapezoidal mean over it; samples are taken on
     every ``decimation``-th tick. Samples in flight sit in a small preallocated ring; the newest
     one that has arrived waits in ``value``/``stamp_ns`` until polled, older arrivals are dropped.
+
+    The sensor streams before the run, as a rig's does before its loop starts: the body held at
+    ``theta1`` [rad] since before ``start_ns``, so the first poll finds the sample taken one
+    latency (or more) earlier, and the samples taken within the last latency are in flight.
     """
 
     __slots__ = ("tick_ns", "decimation", "phase", "next_ns", "latency_ns", "decay", "bias",
-                 "noise", "resolution", "noise_block", "state", "last_input", "started",
+                 "noise", "resolution", "noise_block", "state", "last_input",
                  "ring_value", "ring_arrival", "head", "tail")
 
-    def __init__(self, model: InclinometerModel, rng: np.random.Generator, start_ns: int) -> None:
+    def __init__(self, model: InclinometerModel, rng: np.random.Generator, start_ns: int,
+                 theta1: float = 0.0) -> None:
         period_ns = 1e9 / model.rate_hz
         self.decimation = max(1, math.ceil(FILTER_TICK_HZ / model.rate_hz))
         self.tick_ns = max(1, round(period_ns / self.decimation))
@@ -88,9 +93,6 @@ class InclinometerSim(_Awaiting):
         self.noise = math.radians(model.noise_deg)
         self.resolution = math.radians(model.resolution_deg)
         self.noise_block = NoiseBlock(rng)
-        self.state = 0.0
-        self.last_input = 0.0
-        self.started = False
         # In flight at once: at most the samples taken within one latency, plus the one being added.
         size = self.latency_ns // (self.tick_ns * self.decimation) + 3
         self.ring_value = [0.0] * size
@@ -99,16 +101,30 @@ class InclinometerSim(_Awaiting):
         self.value = 0.0
         self.stamp_ns = start_ns
         self.fresh = False
+        self._stream_before(start_ns, theta1)
+
+    def _stream_before(self, start_ns: int, theta1: float) -> None:
+        """The samples of the stream before ``start_ns``, the body held at ``theta1`` [rad]: the
+        newest arrived one waiting, the later ones in flight (the filter settled on it)."""
+        x = theta1 + self.bias
+        self.state = self.last_input = x
+        every_ns = self.tick_ns * self.decimation
+        taken = start_ns - every_ns * (self.latency_ns // every_ns + 1)
+        while taken < start_ns:
+            value = x + self.noise * self.noise_block.next()
+            if self.resolution > 0.0:
+                value = self.resolution * round(value / self.resolution)
+            self.ring_value[self.tail] = value
+            self.ring_arrival[self.tail] = taken + self.latency_ns
+            self.tail = (self.tail + 1) % len(self.ring_value)
+            taken += every_ns
+        self._deliver(start_ns)
 
     def tick(self, t_ns: int, theta1: float) -> None:
         """Filter up to ``t_ns`` with the true angle now ``theta1`` [rad]; sample when due."""
         x = theta1 + self.bias
-        if self.started:
-            d = self.decay
-            self.state = d * self.state + (1.0 - d) * 0.5 * (x + self.last_input)
-        else:
-            self.state = x  # the sensor was on and settled before the run
-            self.started = True
+        d = self.decay
+        self.state = d * self.state + (1.0 - d) * 0.5 * (x + self.last_input)
         self.last_input = x
         if self.phase == 0:
             self._deliver(t_ns)
@@ -138,7 +154,10 @@ class InclinometerSim(_Awaiting):
 
 
 class EncoderSim(_Awaiting):
-    """θ2 quantised to ``counts_per_rev`` (an incremental count, floor), taken at ``rate_hz``."""
+    """θ2 quantised to ``counts_per_rev`` (an incremental count, floor), taken at ``rate_hz``.
+
+    It counts before the run, the wheel at rest at θ2 = 0: the first poll finds the sample of
+    one period before ``start_ns``."""
 
     __slots__ = ("period_ns", "next_ns", "step")
 
@@ -147,8 +166,8 @@ class EncoderSim(_Awaiting):
         self.next_ns = start_ns
         self.step = 2.0 * math.pi / model.counts_per_rev
         self.value = 0.0
-        self.stamp_ns = start_ns
-        self.fresh = False
+        self.stamp_ns = start_ns - self.period_ns
+        self.fresh = True
 
     def tick(self, t_ns: int, theta2: float) -> None:
         self.value = self.step * math.floor(theta2 / self.step)

@@ -49,6 +49,8 @@ def test_inclinometer_latency_bias_resolution() -> None:
                               bandwidth_hz=30.0, latency_s=0.004, bias_deg=1.234)
     sensor = InclinometerSim(model, np.random.default_rng(0), 0)
     sample = Sample()
+    assert sensor.poll(0, sample)  # streamed before the run: taken at -10 ms, arrived at -6 ms
+    assert sample.stamp_ns == -6_000_000
     sensor.tick(0, 0.0)
     assert not sensor.poll(3_999_999, sample)  # taken at 0, still in flight
     assert sensor.poll(4_000_000, sample)
@@ -123,12 +125,43 @@ def _polled(every_ns: int, duration_ns: int) -> tuple[list[tuple[int, float]], i
 def test_sensor_rates_follow_plant_time_not_the_polls() -> None:
     fine, fine_enc = _polled(500_000, 1_000_000_000)
     coarse, _ = _polled(7_300_000, 1_000_000_000)  # irregular against the 10 ms sample period
-    assert len(fine) == 100  # taken at 0, 10, … 990 ms, each arriving 3 ms later
-    assert fine_enc == 251  # taken at 0, 4, … 1000 ms
-    assert [t for t, _ in fine] == [k * 10_000_000 + 3_000_000 for k in range(100)]
+    # taken at -10 (streamed before the run), 0, 10, … 990 ms, each arriving 3 ms later
+    assert len(fine) == 101
+    assert fine_enc == 251  # taken at 0, 4, … 1000 ms (the one at -4 ms replaced by 0's)
+    assert [t for t, _ in fine] == [k * 10_000_000 + 3_000_000 for k in range(-1, 100)]
     # A slow poller sees the newest of the same samples, never different ones.
     assert set(coarse) <= set(fine)
     assert len(coarse) == len({t for t, _ in coarse})
+
+
+@pytest.mark.parametrize("latency_s", [0.0, 0.005, 0.013])
+def test_the_stream_exists_before_the_run(latency_s: float) -> None:
+    """As on a rig, whose inclinometer streams before the loop starts with the body held at its
+    start tilt: the first poll, at the start, finds the sample taken one latency (or more)
+    before it, of the start tilt; the samples taken within the last latency arrive on time."""
+    model = InclinometerModel(rate_hz=100.0, noise_deg=0.0, resolution_deg=0.0,
+                              latency_s=latency_s)
+    sensor = InclinometerSim(model, np.random.default_rng(0), 1_000_000_000, math.radians(18.0))
+    sample = Sample()
+    assert sensor.poll(1_000_000_000, sample)
+    assert math.degrees(sample.value) == pytest.approx(18.0)
+    taken = sample.stamp_ns - round(latency_s * 1e9)
+    assert 1_000_000_000 - 10_000_000 - round(latency_s * 1e9) <= taken <= (
+        1_000_000_000 - round(latency_s * 1e9))
+    late = [sensor.poll(t, sample) for t in range(1_000_000_001, 1_000_000_000
+                                                  + round(latency_s * 1e9) + 1, 1_000_000)]
+    assert sum(late) == int(latency_s * 1e9) // 10_000_000  # the ones in flight
+    enc = EncoderSim(EncoderModel(), 1_000_000_000)
+    assert enc.poll(sample) and sample.value == 0.0 and sample.stamp_ns < 1_000_000_000
+
+
+def test_the_first_command_is_at_the_first_cycle_with_realistic_sensors() -> None:
+    """Realistic sensors and ideal ones both command at cycle 0 (no period lost at the start)."""
+    from gpcd.tools.simulate import run
+
+    for sensors in ("ideal", "realistic"):
+        r = run(parse(f"sim: {{sensors: {sensors}, initial_tilt_deg: 10}}\n", "t"), 0.05)
+        assert r.columns["u"][0] != 0.0, sensors
 
 
 def test_the_same_seed_gives_the_same_samples_and_another_seed_does_not() -> None:
