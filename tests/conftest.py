@@ -96,6 +96,7 @@ INTEGRATION: dict[str, frozenset[str]] = {
         "test_sweep_command_on_a_dask_scheduler",  # dask's first cluster in a process runs one
         "test_sweep_command_writes_csv_json_and_png",
         "test_the_dask_executor_on_a_local_cluster",
+        "test_the_edge_command_bisects_a_real_run_per_row",
         "test_the_summary_and_the_paper_controller_at_the_static_bound",
     }),
     "test_systemd_unit.py": frozenset({

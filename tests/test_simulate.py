@@ -8,8 +8,8 @@ import csv
 import json
 import math
 from collections.abc import Callable
-from pathlib import Path
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np

@@ -341,3 +341,120 @@ def test_dask_executor_is_the_local_pool_without_an_address() -> None:
 
     with dask_executor(None) as executor:
         assert executor is None
+
+
+def _grid_result(stable: list[list[bool]], xs: tuple[float, ...],
+                 ys: tuple[float, ...]) -> Any:
+    """A SweepResult with the given stable grid (rows y, columns x), no simulation."""
+    from gpcd.tools.sweep import Point, SweepResult
+
+    points = [Point(iy * len(xs) + ix, x, y, 0, stable[iy][ix], None, None, 0.0, 0.0, 0.0)
+              for iy, y in enumerate(ys) for ix, x in enumerate(xs)]
+    return SweepResult(Axis("initial_tilt_deg", xs), Axis("inertia_error", ys), points, 1.0,
+                       None, 3.38)
+
+
+def test_the_summary_reports_the_contiguous_run_and_a_box_only_when_full() -> None:
+    """A hole in a row: the interval is the run through tilt 0, not the span; a stable point far
+    out is in the bounding box but there is no stable box, since not every point inside is."""
+    xs, ys = (0.0, 5.0, 10.0, 15.0, 20.0), (-0.5, 0.0)
+    s = _grid_result([[True, True, False, True, False],
+                      [True, True, True, False, False]], xs, ys).summary()
+    assert s["x"]["anchor"] == 0.0
+    a, b = s["by_y"]
+    assert a["initial_tilt_deg_interval"] == [0.0, 5.0]
+    assert a["initial_tilt_deg_range"] == [0.0, 15.0] and a["all_stable_in_range"] is False
+    assert b["initial_tilt_deg_interval"] == [0.0, 10.0] and b["all_stable_in_range"] is True
+    assert s["bounding_box"] == {"initial_tilt_deg": [0.0, 15.0], "inertia_error": [-0.5, 0.0]}
+    assert s["stable_box"] is None and s["box_all_stable"] is False
+    full = _grid_result([[True, True, False, False, False],
+                         [True, True, False, False, False]], xs, ys).summary()
+    assert full["stable_box"] == {"initial_tilt_deg": [0.0, 5.0], "inertia_error": [-0.5, 0.0]}
+
+
+def test_an_unstable_anchor_has_no_interval() -> None:
+    """Only the trivially stable tilt 0 away from the anchor does not make an interval."""
+    s = _grid_result([[False, True, True]], (-5.0, 0.0, 5.0), (0.0,)).summary()
+    assert s["by_y"][0]["initial_tilt_deg_interval"] == [0.0, 5.0]
+    s = _grid_result([[True, False, True]], (-5.0, 0.0, 5.0), (0.0,)).summary()
+    assert s["by_y"][0]["initial_tilt_deg_interval"] is None
+
+
+def test_bisection_finds_a_known_edge_to_the_tolerance() -> None:
+    """A fake stability test with its edge at 12.34: the edge within tol, lo stable, hi not,
+    and log2(range / tol) + 2 evaluations; in either direction of the bracket."""
+    from gpcd.tools.edge import EdgeSpec, bisect_row
+
+    calls: list[float] = []
+
+    def stable(v: float) -> tuple[bool, str | None]:
+        calls.append(v)
+        return (v <= 12.34, None if v <= 12.34 else "tilt")
+
+    r = bisect_row(stable, EdgeSpec("initial_tilt_deg", 1.0, 30.0, 0.05), 0, 0.83)
+    assert r.bracket == "ok" and r.lo is not None and r.hi is not None and r.edge is not None
+    assert r.lo <= 12.34 < r.hi and r.hi - r.lo <= 0.05 and abs(r.edge - 12.34) <= 0.025
+    assert r.evaluations == len(calls) == 2 + math.ceil(math.log2(29.0 / 0.05))
+    assert r.hi_fault == "tilt"
+    down = bisect_row(lambda v: (v >= -0.3, None), EdgeSpec("inertia_error", 0.0, -1.0, 0.01),
+                      1, 0.0)
+    assert down.edge is not None and abs(down.edge + 0.3) <= 0.005
+
+
+def test_bisection_reports_a_bracket_that_does_not_hold() -> None:
+    """Unstable at A, or stable at B: no edge invented, the reason said."""
+    from gpcd.tools.edge import EdgeSpec, bisect_row
+
+    spec = EdgeSpec("initial_tilt_deg", 1.0, 30.0, 0.05)
+    a = bisect_row(lambda v: (False, "tilt"), spec, 0, 0.0)
+    assert (a.edge, a.lo, a.hi, a.bracket, a.evaluations) == (None, None, None,
+                                                              "unstable at A", 1)
+    b = bisect_row(lambda v: (True, None), spec, 0, 0.0)
+    assert (b.edge, b.bracket, b.evaluations) == (None, "stable at B", 2)
+
+
+def test_the_edge_command_bisects_a_real_run_per_row(tmp_path: Path,
+                                                     capsys: pytest.CaptureFixture[str]) -> None:
+    """The paper's controller at 0.83 N m: the edge is near 12.6° (the old 2.6° grid read 10.5°),
+    below the static bound asin(0.83 / m̄l g) = 14.2°; at 0.03 N m (bound 0.5°) A is not stable."""
+    out = tmp_path / "edge.csv"
+    status = main(["sweep", "--edge", "initial_tilt_deg=1:30", "--tol", "0.1",
+                   "--y", "torque_limit_nm=0.83,0.03", "--duration", "6", "--workers", "2",
+                   "--out", str(out), "--json", "--quiet"])
+    assert status == 0
+    rows = json.loads(capsys.readouterr().out)["rows"]
+    first, weak = rows
+    assert first["y"] == 0.83 and first["bracket"] == "ok"
+    assert first["hi"] - first["lo"] <= 0.1 and 11.5 < first["edge"] < 14.2
+    assert weak["bracket"] == "unstable at A" and weak["edge"] is None
+    lines = out.read_text().splitlines()
+    assert lines[0] == "torque_limit_nm,edge,lo,hi,evaluations,bracket,hi_fault"
+    assert len(lines) == 3
+
+
+@pytest.mark.parametrize("argv", [
+    ["--y", "horizon=20,40"],                                   # neither --x nor --edge
+    ["--x", "lambda=1,2", "--edge", "initial_tilt_deg=1:30", "--tol", "1", "--y", "horizon=40"],
+    ["--edge", "initial_tilt_deg=1:30", "--y", "horizon=40"],   # no --tol
+    ["--edge", "initial_tilt_deg=1:30", "--tol", "40", "--y", "horizon=40"],
+    ["--edge", "horizon=10:40", "--tol", "1", "--y", "lambda=40"],
+    ["--edge", "initial_tilt_deg=1", "--tol", "1", "--y", "horizon=40"],
+    ["--edge", "initial_tilt_deg=1:30", "--tol", "1", "--y", "initial_tilt_deg=1,2"],
+])
+def test_the_edge_command_refuses_bad_arguments(argv: list[str],
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["sweep", *argv, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "gpcd" in err
+
+
+def test_run_edges_on_a_thread_executor_keeps_the_row_order() -> None:
+    """Rows come back in the y order whatever finishes first; each bisected in the real sim."""
+    from gpcd.tools.edge import EdgeSpec, run_edges
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        r = run_edges("{}", "t", EdgeSpec("initial_tilt_deg", 1.0, 30.0, 0.5),
+                      Axis("torque_limit_nm", (1.0, 0.83)), 5.0, executor=pool)
+    assert [row.y for row in r.rows] == [1.0, 0.83]
+    e1, e2 = (row.edge for row in r.rows)
+    assert e1 is not None and e2 is not None and 11.0 < e2 < e1 < 17.2  # asin(1 / m̄l g)

@@ -1,5 +1,7 @@
 """``gpcd sweep --x NAME=A:B:N --y NAME=A:B:N``: a robustness map of the config, each grid point
-a full nonlinear simulation (:mod:`gpcd.tools.sweep`), on all cores or on a Dask cluster."""
+a full nonlinear simulation (:mod:`gpcd.tools.sweep`), on all cores or on a Dask cluster;
+``gpcd sweep --edge NAME=A:B --tol T --y NAME=A:B:N``: the stable edge along NAME, bisected for
+each y value (:mod:`gpcd.tools.edge`)."""
 
 from __future__ import annotations
 
@@ -16,7 +18,7 @@ from gpcd.cli import add_common, config_of, positive_float, print_json
 from gpcd.commands.plot import check_output
 from gpcd.config import DEFAULT_CONFIG
 from gpcd.errors import EXIT_OK, RuntimeFailure, UsageError
-from gpcd.tools import sweep
+from gpcd.tools import edge, sweep
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -25,8 +27,12 @@ def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
                        description=f"Parameters: {names}. Ctrl-C or SIGTERM ends the workers "
                        "and writes the points finished to --out (exit 130 or 143).")
     add_common(p)
-    p.add_argument("--x", required=True, metavar="NAME=A:B:N", help="first axis (columns)")
+    p.add_argument("--x", metavar="NAME=A:B:N", help="first axis (columns) of a grid")
     p.add_argument("--y", required=True, metavar="NAME=A:B:N", help="second axis (rows)")
+    p.add_argument("--edge", metavar="NAME=A:B", help="instead of --x: bisect the stable edge "
+                   "along NAME for each --y value, stable at A and not at B (both checked)")
+    p.add_argument("--tol", type=positive_float, metavar="T",
+                   help="--edge's tolerance, in NAME's unit (required with --edge)")
     p.add_argument("--duration", type=positive_float, default=5.0, metavar="S",
                    help="simulated seconds per point (default 5)")
     p.add_argument("--workers", type=int, metavar="N", help="processes (default: all cores)")
@@ -61,7 +67,15 @@ def _main(args: argparse.Namespace, stack: ExitStack) -> int:
         text = Path(args.config).read_text("utf-8")
     if args.workers is not None and args.workers < 1:
         raise UsageError("gpcd sweep: --workers must be >= 1")
-    x, y = sweep.parse_axis(args.x), sweep.parse_axis(args.y)  # a SweepError is exit 2
+    if (args.x is None) == (args.edge is None):
+        raise UsageError("gpcd sweep: give either --x (a grid) or --edge (a bisection)")
+    if (args.tol is None) != (args.edge is None):
+        raise UsageError("gpcd sweep: --tol goes with --edge, and --edge needs it")
+    if args.edge is not None and args.png is not None:
+        raise UsageError("gpcd sweep: --png draws a grid, not an --edge search")
+    spec = None if args.edge is None else edge.parse_edge(args.edge, args.tol)
+    x = None if args.x is None else sweep.parse_axis(args.x)  # a SweepError is exit 2
+    y = sweep.parse_axis(args.y)
     progress = None if args.quiet else _progress(time.perf_counter())
     executor = stack.enter_context(sweep.dask_executor(args.dask))  # SweepUnavailable: exit 1
     # The outputs are checked before the sweep runs, not found wrong after it.
@@ -79,6 +93,19 @@ def _main(args: argparse.Namespace, stack: ExitStack) -> int:
         raise KeyboardInterrupt  # unwinds run_sweep, which ends its pool
 
     previous = signal.signal(signal.SIGTERM, on_sigterm)
+    if spec is not None:
+        try:
+            found = edge.run_edges(text, config.source, spec, y, args.duration,
+                                   executor=executor, workers=args.workers,
+                                   progress=progress)  # type: ignore[arg-type]
+        except KeyboardInterrupt:
+            print("gpcd sweep: interrupted; an edge search keeps no partial rows",
+                  file=sys.stderr)
+            return 128 + (terminated[0] if terminated else signal.SIGINT)
+        finally:
+            signal.signal(signal.SIGTERM, previous)
+        return _report_edges(found, args)
+    assert x is not None
     try:
         result = sweep.run_sweep(text, config.source, x, y, args.duration, executor=executor,
                                  workers=args.workers, progress=progress)  # type: ignore[arg-type]
@@ -110,8 +137,33 @@ def _main(args: argparse.Namespace, stack: ExitStack) -> int:
           f"({x.name} x {y.name}, {args.duration:g} s each)")
     if summary["static_bound_deg"] is not None:
         print(f"static bound asin(tau_max / ml g) = {summary['static_bound_deg']:.2f} deg")
+    print(f"stable {x.name} per {y.name}: the contiguous run through {x.name} = "
+          f"{summary['x']['anchor']:g} (and the span of all stable points)")
     for row in summary["by_y"]:
-        rng = row[f"{x.name}_range"]
-        where = "none" if rng is None else f"{rng[0]:g} .. {rng[1]:g}"
-        print(f"  {y.name} = {row[y.name]:<10g} stable {x.name}: {where}")
+        run, rng = row[f"{x.name}_interval"], row[f"{x.name}_range"]
+        where = "none" if run is None else f"{run[0]:g} .. {run[1]:g}"
+        span = ("" if rng is None or rng == run else
+                f"  (stable points span {rng[0]:g} .. {rng[1]:g}, not all stable)")
+        print(f"  {y.name} = {row[y.name]:<10g} {where}{span}")
+    box = summary["stable_box"]
+    if box is not None:
+        print("stable box (every point inside stable): " + ", ".join(
+            f"{name} {lo:g} .. {hi:g}" for name, (lo, hi) in box.items()))
+    return EXIT_OK
+
+
+def _report_edges(found: edge.EdgeResult, args: argparse.Namespace) -> int:
+    if args.out:
+        found.write_csv(args.out)
+    if args.json:
+        print_json(found.summary())
+        return EXIT_OK
+    s = found.spec
+    print(f"stable edge of {s.name} over [{s.a:g}, {s.b:g}] to {s.tol:g}, "
+          f"{found.duration_s:g} s per evaluation")
+    for r in found.rows:
+        what = (f"{r.edge:.4g} (stable {r.lo:.6g}, not {r.hi:.6g}: "
+                f"{r.hi_fault or 'up, unsettled'})" if r.edge is not None
+                else f"none: {r.bracket}")
+        print(f"  {found.y.name} = {r.y:<10g} {what}  [{r.evaluations} runs]")
     return EXIT_OK

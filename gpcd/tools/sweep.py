@@ -262,6 +262,8 @@ class SweepResult:
     """asin(τ_max / m̄l g) when the torque limit is not swept: no law recovers beyond it."""
     gravity_torque_nm: float
     """m̄l g [N m] of the nominal plant, for the bound against a swept torque limit."""
+    x_anchor: float = 0.0
+    """The nominal x of the base config (:func:`anchor`), around which the interval is taken."""
 
     def stable_grid(self) -> np.ndarray:
         """(len(y), len(x)) booleans."""
@@ -279,24 +281,71 @@ class SweepResult:
                             for v in asdict(p).values()])
 
     def summary(self) -> dict[str, Any]:
-        """The stable region: counts, its bounding box, and per y value the stable x range."""
+        """The stable region, reported without flattering it.
+
+        Per y value: the stable points, their span (``{x}_range``: min and max, with
+        ``all_stable_in_range``), and the contiguous run of stable grid points around the anchor
+        (``{x}_interval``, null when the anchor itself is not stable). The anchor is the grid
+        value nearest :func:`anchor` — 0 for a tilt, ΔI or bias (a tilt of 0 is trivially
+        stable: an interval [0, 0] recovers nothing), the config's own value otherwise.
+        ``stable_box``: the bounding box of the stable points, only when every grid point in it
+        is stable, else null (``bounding_box`` is given either way, with ``box_all_stable``)."""
         grid = self.stable_grid()
         xs, ys = np.array(self.x.values), np.array(self.y.values)
+        ix0 = int(np.argmin(np.abs(xs - self.x_anchor)))
         rows = []
         for iy, yv in enumerate(ys):
             stable_x = xs[grid[iy]]
+            span = None if stable_x.size == 0 else [float(stable_x.min()), float(stable_x.max())]
+            inside = (grid[iy] if span is None else
+                      grid[iy][(xs >= span[0]) & (xs <= span[1])])
             rows.append({self.y.name: float(yv), "stable_points": int(stable_x.size),
-                         f"{self.x.name}_range": None if stable_x.size == 0 else
-                         [float(stable_x.min()), float(stable_x.max())]})
+                         f"{self.x.name}_range": span,
+                         "all_stable_in_range": span is not None and bool(inside.all()),
+                         f"{self.x.name}_interval": _run_around(xs, grid[iy], ix0)})
         rows_in, cols_in = np.nonzero(grid)
-        box = None if cols_in.size == 0 else {
-            self.x.name: [float(xs[cols_in].min()), float(xs[cols_in].max())],
-            self.y.name: [float(ys[rows_in].min()), float(ys[rows_in].max())]}
-        return {"x": {"name": self.x.name, "values": list(self.x.values)},
+        box = None
+        full = False
+        if cols_in.size:
+            cx = (xs >= xs[cols_in].min()) & (xs <= xs[cols_in].max())
+            cy = (ys >= ys[rows_in].min()) & (ys <= ys[rows_in].max())
+            full = bool(grid[np.ix_(cy, cx)].all())
+            box = {self.x.name: [float(xs[cols_in].min()), float(xs[cols_in].max())],
+                   self.y.name: [float(ys[rows_in].min()), float(ys[rows_in].max())]}
+        return {"x": {"name": self.x.name, "values": list(self.x.values),
+                      "anchor": float(xs[ix0])},
                 "y": {"name": self.y.name, "values": list(self.y.values)},
                 "duration_s": self.duration_s, "points": len(self.points),
                 "stable_points": int(grid.sum()), "stable_fraction": float(grid.mean()),
-                "stable_box": box, "by_y": rows, "static_bound_deg": self.static_bound_deg}
+                "stable_box": box if full else None, "bounding_box": box,
+                "box_all_stable": full, "by_y": rows, "static_bound_deg": self.static_bound_deg}
+
+
+def _run_around(xs: np.ndarray, stable: np.ndarray, i0: int) -> list[float] | None:
+    """[x_lo, x_hi] of the contiguous stable grid points through index ``i0``; None if that
+    point is not stable."""
+    if not stable[i0]:
+        return None
+    lo = hi = i0
+    while lo > 0 and stable[lo - 1]:
+        lo -= 1
+    while hi < len(xs) - 1 and stable[hi + 1]:
+        hi += 1
+    return [float(xs[lo]), float(xs[hi])]
+
+
+ZERO_ANCHORED = frozenset({"initial_tilt_deg", "inertia_error", "bias_deg"})
+"""Parameters whose nominal value is 0 whatever the config (upright, the design plant, no bias)."""
+
+
+def anchor(config: Config, name: str) -> float:
+    """The nominal value of parameter ``name``: 0 for :data:`ZERO_ANCHORED`, else the config's."""
+    if name in ZERO_ANCHORED:
+        return 0.0
+    return {"torque_limit_nm": config.motor.torque_limit_nm,
+            "period_s": config.controller.period_s,
+            "horizon": float(config.controller.horizon),
+            "lambda": config.controller.lambda_}[name]
 
 
 class SweepInterrupted(Exception):
@@ -398,7 +447,7 @@ def run_sweep(text: str, source: str, x: Axis, y: Axis, duration_s: float, *,
             pool.shutdown(cancel_futures=True)
     bound = None if "torque_limit_nm" in (x.name, y.name) else static_bound_deg(base)
     result = SweepResult(x, y, [p for p in points if p is not None], duration_s, bound,
-                         base.plant.ml * base.plant.g)
+                         base.plant.ml * base.plant.g, anchor(base, x.name))
     if interrupted:
         raise SweepInterrupted(result, len(items))
     return result
