@@ -4,14 +4,18 @@ progress on stderr, stdout staying the JSON report. The timing itself is tests/t
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
+import time
 from typing import Any
 
+import numpy as np
 import pytest
 
 from gpcd.cli import main
-from gpcd.tools import bench
+from gpcd.config import parse
+from gpcd.tools import bench, simulate
 
 
 def report(late_share: float, overruns: int) -> dict[str, Any]:
@@ -22,7 +26,9 @@ def report(late_share: float, overruns: int) -> dict[str, Any]:
             "bare": dict(part, late_share=0.0),
             "daemon": {**part, "work_us": {"p50": 9.0, "p99": 20.0, "max": 30.0},
                        "overruns": overruns},
-            "step_us": {"p50": 1.0, "p99": 2.0},
+            "step_us": {"p50": 1.0, "p99": 2.0, "replayed_cycles": 1000},
+            "sim": {"initial_tilt_deg": 18.0, "disturbances": 0, "duration_s": 10.0,
+                    "restarts": 0, "faults": []},
             "realtime": {"applied": [], "warnings": []}}
 
 
@@ -85,3 +91,56 @@ def test_a_period_or_duration_out_of_bounds_is_refused(args: list[str],
     assert main(["bench", *args]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and ("[0.0001, 0.05] s" in err or "at most 3600 s" in err)
+
+
+def test_bench_keeps_the_sim_start_and_disturbances() -> None:
+    """The timed run is the config's simulation, not the upright rest."""
+    config = parse("sim: {initial_tilt_deg: 12, disturbances: [{kind: impulse, start_s: 0.1, "
+                   "duration_s: 0.1, torque_nm: 0.5}]}\n", "t")
+    cfg = bench.bench_config(config, 0.001)
+    assert cfg.sim.initial_tilt_deg == 12.0 and cfg.sim.disturbances == config.sim.disturbances
+    assert cfg.controller.horizon == 400  # N·T kept at 1 kHz
+
+
+def test_the_step_is_timed_on_the_recovery() -> None:
+    """The step's replayed inputs are the closed loop's from the sim start: from 18° the first
+    sample reads 18°, and replayed into a fresh step they give gpcd simulate's commands."""
+    config = parse("sim: {initial_tilt_deg: 18, duration_s: 2}\n", "t")
+    inputs = bench.record_inputs(config, 20_000)
+    assert len(inputs) == 200  # sim.duration_s at T = 10 ms
+    first = inputs[0][0]
+    assert first is not None and math.degrees(first.value) == pytest.approx(18.0)
+    from gpcd.controller import make_step
+    from gpcd.gain import gain_for
+    from gpcd.safety import Supervisor
+
+    step = make_step(config, gain_for(config), Supervisor(armed=True))
+    step.reset(inputs[0][2])
+    u = [step.step(s1, s2, now) for s1, s2, now in inputs]
+    np.testing.assert_array_equal(u, simulate.run(config, 2.0).columns["u"])
+    assert max(abs(v) for v in u) > 1.9  # the recovery's peak, not the rest's
+    assert bench.time_step(config, calls=500)["replayed_cycles"] == 200
+
+
+def test_the_full_blocks_are_one_run_restarted_at_its_end() -> None:
+    """Plant time stops between the full blocks; the run restarts from the sim start once
+    sim.duration_s has run (0.2 s here: 2 blocks of 0.25 s, one restart) or at a fault."""
+    config = parse("sim: {initial_tilt_deg: 5, duration_s: 0.2}\n", "t")
+    r = bench.run(config, 0.01, 1.0)
+    assert r["sim"] == {"initial_tilt_deg": 5.0, "disturbances": 0, "duration_s": 0.2,
+                        "restarts": 1, "faults": []}
+    assert r["daemon"]["cycles"] >= 45
+    fall = bench.run(parse("sim: {initial_tilt_deg: 19}\nmotor: {voltage_limit: 2}\n", "t"),
+                     0.01, 1.5)
+    assert fall["sim"]["faults"] and fall["sim"]["faults"][0].startswith("tilt")
+
+
+def test_the_paused_clock_stops_while_paused() -> None:
+    clock = bench.PausedClock()
+    clock.pause()
+    t0 = clock()
+    time.sleep(0.02)
+    assert clock() - t0 >= 15_000_000  # still the monotonic clock until resumed ...
+    clock.resume()
+    t1 = clock()
+    assert t1 - t0 < 5_000_000  # ... then less the pause

@@ -97,7 +97,13 @@ def main(args: argparse.Namespace) -> int:
         print(f"daemon  work p50 {work['p50']} us  p99 {work['p99']} us  max {work['max']} us, "
               f"{result['daemon']['overruns']} overruns")
         step = result["step_us"]
-        print(f"controller step alone: p50 {step['p50']} us, p99 {step['p99']} us per call")
+        print(f"controller step alone: p50 {step['p50']} us, p99 {step['p99']} us per call "
+              f"(replaying {step['replayed_cycles']} cycles of the simulation)")
+        sim = result["sim"]
+        faults = f", faults: {'; '.join(sim['faults'])}" if sim["faults"] else ""
+        print(f"timed on the config's simulation: from {sim['initial_tilt_deg']:g} deg, "
+              f"{sim['disturbances']} disturbances, restarted {sim['restarts']} times at its "
+              f"{sim['duration_s']:g} s or a fault{faults}")
         for warning in result["realtime"]["warnings"]:
             print(f"warning: {warning}")
         if v["holds_rate"]:

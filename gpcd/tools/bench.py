@@ -3,7 +3,13 @@
 A bare loop (the same :class:`gpcd.runtime.loop.Loop`, an empty cycle) and the full control loop
 (the daemon's service of :mod:`gpcd.runtime.service` on sim drivers, with its telemetry file and
 control socket) run in alternating blocks, so both see the same machine noise; then the
-controller step alone is timed. Real-time settings are applied as the daemon applies them."""
+controller step alone is timed. Real-time settings are applied as the daemon applies them.
+
+Both are timed on the config's own simulation — ``sim.initial_tilt_deg`` and
+``sim.disturbances`` — so a constrained law is timed while its constraints are active (a recovery
+near the bound, a push), not at the upright rest. The full blocks are one run on a clock that
+stops between them (:class:`PausedClock`): the plant sees continuous time, starts at the sim's
+start, and restarts there at a safety fault or once ``sim.duration_s`` has run."""
 
 from __future__ import annotations
 
@@ -23,9 +29,10 @@ from gpcd.config import Config
 from gpcd.controller import make_step
 from gpcd.gain import gain_for
 from gpcd.runtime import logs, rt
+from gpcd.runtime.clock import VirtualClock
 from gpcd.runtime.loop import Loop, LoopStats, percentiles, sleep_then_spin
 from gpcd.runtime.service import DaemonService, build_service
-from gpcd.safety import RUNNING, Supervisor
+from gpcd.safety import FAULT, IDLE, Supervisor
 
 BLOCK_S = 0.25
 """Length of one bare or full block [s]."""
@@ -44,16 +51,78 @@ Progress = Callable[[int, int], None]
 
 
 def bench_config(config: Config, period_s: float) -> Config:
-    """``config`` on sim drivers at ``period_s``, upright, its horizon stretched to keep N·T."""
+    """``config`` on sim drivers at ``period_s``, its horizon stretched to keep N·T; its ``sim``
+    start and disturbances kept."""
     c = config.controller
     horizon = max(c.horizon, math.ceil(c.horizon * c.period_s / period_s - 1e-9))
     return dataclasses.replace(
         config,
         controller=dataclasses.replace(c, period_s=period_s, horizon=horizon),
         drivers=type(config.drivers)(),
-        sim=dataclasses.replace(config.sim, initial_tilt_deg=0.0),
         safety=dataclasses.replace(config.safety, arming="auto"),
     )
+
+
+class PausedClock:
+    """The monotonic clock [ns] less the time spent paused: the full blocks' plant time."""
+
+    __slots__ = ("paused_ns", "since_ns")
+
+    def __init__(self) -> None:
+        self.paused_ns = 0
+        self.since_ns: int | None = None
+
+    def __call__(self) -> int:
+        return time.monotonic_ns() - self.paused_ns
+
+    def pause(self) -> None:
+        self.since_ns = time.monotonic_ns()
+
+    def resume(self) -> None:
+        if self.since_ns is not None:
+            self.paused_ns += time.monotonic_ns() - self.since_ns
+            self.since_ns = None
+
+
+class _SimRun:
+    """The full blocks' one run of the config's simulation, restarted from its start at a safety
+    fault or once ``sim.duration_s`` has run (counted)."""
+
+    def __init__(self, config: Config, workdir: Path, clock: PausedClock,
+                 stats: LoopStats) -> None:
+        self.config = config
+        self.workdir = workdir
+        self.clock = clock
+        self.stats = stats
+        self.duration_ns = round(config.sim.duration_s * 1e9)
+        self.service: DaemonService | None = None
+        self.supervisor = Supervisor(armed=True)
+        self.start_ns = 0
+        self.restarts = 0
+        self.faults: list[str] = []
+
+    def current(self) -> DaemonService:
+        """The service to run the next block on: a new run when the last one is over."""
+        service = self.service
+        if service is not None:
+            fault = self.supervisor.fault_reason if self.supervisor.state == FAULT else None
+            if fault is None and self.clock() - self.start_ns < self.duration_ns:
+                return service
+            self.restarts += 1
+            self.close()
+        self.supervisor = Supervisor(armed=True)
+        self.start_ns = self.clock()
+        self.service = _full_service(self.config, self.workdir, self.clock, self.stats,
+                                     self.supervisor)
+        return self.service
+
+    def close(self) -> None:
+        """End the run, its fault (if any) counted."""
+        if self.service is not None:
+            if self.supervisor.state == FAULT and self.supervisor.fault_reason is not None:
+                self.faults.append(self.supervisor.fault_reason)
+            self.service.close()
+            self.service = None
 
 
 class _Bare:
@@ -83,10 +152,11 @@ class _Block:
         return self.service.slack(next_deadline_ns) and self.clock() < self.end_ns
 
 
-def _full_service(config: Config, workdir: Path, clock: Any, stats: LoopStats) -> DaemonService:
+def _full_service(config: Config, workdir: Path, clock: Any, stats: LoopStats,
+                  supervisor: Supervisor) -> DaemonService:
     """The daemon's own wiring (telemetry file, control socket) on sim drivers, silent."""
     drivers = build_all(DriverContext.from_config(config, clock))
-    return build_service(config, drivers, Supervisor(armed=True), clock, gain=gain_for(config),
+    return build_service(config, drivers, supervisor, clock, gain=gain_for(config),
                          telemetry_path=workdir / "telemetry.csv",
                          socket_path=workdir / "control.sock", state_dir=None,
                          log=logs.silent(), stats=stats)
@@ -97,29 +167,70 @@ def _summary(lat_us: np.ndarray, late_threshold_us: float) -> dict[str, Any]:
             "late_share": float(np.mean(lat_us > late_threshold_us)) if lat_us.size else None}
 
 
-def time_step(config: Config, calls: int = 20_000) -> dict[str, float | None]:
-    """The controller step alone [µs per call]: p50 and p99 over batches of 100 calls."""
+Polled = tuple[Sample | None, Sample | None, int]
+"""What one cycle gave the step: the inclinometer's and the encoder's sample (None: nothing
+new) and the cycle's time [ns]."""
+
+
+def record_inputs(config: Config, cycles: int) -> list[Polled]:
+    """The step's inputs over the first ``cycles`` cycles of the config's simulation (lockstep,
+    virtual clock), up to ``sim.duration_s`` or the first safety fault."""
+    clock = VirtualClock()
+    drivers = build_all(DriverContext.from_config(config, clock))
     supervisor = Supervisor(armed=True)
     step = make_step(config, gain_for(config), supervisor)
-    step.reset(0)
-    supervisor.state = RUNNING
-    body, wheel = Sample(), Sample()
+    step.reset(clock())
     period_ns = round(config.controller.period_s * 1e9)
+    n = max(1, min(cycles, round(config.sim.duration_s * 1e9 / period_ns)))
+    polled: list[Polled] = []
+    for _ in range(n):
+        now = clock()
+        s1, s2 = drivers.inclinometer.poll(), drivers.encoder.poll()
+        polled.append((_copy(s1), _copy(s2), now))
+        drivers.motor.write(step.step(s1, s2, now))
+        if supervisor.state == FAULT:
+            break
+        clock.advance(period_ns)
+    return polled
+
+
+def _copy(sample: Sample | None) -> Sample | None:
+    if sample is None:
+        return None
+    out = Sample()
+    out.value, out.stamp_ns = sample.value, sample.stamp_ns
+    return out
+
+
+def time_step(config: Config, calls: int = 20_000) -> dict[str, float | None]:
+    """The controller step alone [µs per call]: p50 and p99 over batches of 100 calls, replaying
+    the inputs of the config's simulation (:func:`record_inputs`) — the commands, and any
+    constraint a law meets, are those of the closed loop — from its start again at its end."""
+    inputs = record_inputs(config, calls)
+    supervisor = Supervisor(armed=True)
+    step = make_step(config, gain_for(config), supervisor)
     batch = 100
-    per_call = np.empty(calls // batch)
+    per_call = np.empty(max(1, calls // batch))
     clock = time.perf_counter_ns
-    now = 0
+    i = len(inputs)
     for b in range(per_call.size):
-        t0 = clock()
+        elapsed = 0
         for _ in range(batch):
-            now += period_ns
-            body.stamp_ns = wheel.stamp_ns = now
-            body.value = 1e-3 * math.sin(now * 1e-9)
-            wheel.value += 1e-3
-            step.step(body, wheel, now)
-        per_call[b] = (clock() - t0) / batch / 1000.0
+            if i == len(inputs):
+                supervisor.state = IDLE  # the replay restarts as recorded, armed
+
+                supervisor.fault_reason = None
+                step.reset(inputs[0][2])
+                i = 0
+            s1, s2, now = inputs[i]
+            i += 1
+            t0 = clock()
+            step.step(s1, s2, now)
+            elapsed += clock() - t0
+        per_call[b] = elapsed / batch / 1000.0
     return {"p50": round(float(np.median(per_call)), 2),
-            "p99": round(float(np.percentile(per_call, 99)), 2)}
+            "p99": round(float(np.percentile(per_call, 99)), 2),
+            "replayed_cycles": len(inputs)}
 
 
 def verdict(report: dict[str, Any], max_late_share: float = MAX_LATE_SHARE,
@@ -147,47 +258,51 @@ def run(config: Config, period_s: float, duration_s: float,
     clock = time.monotonic_ns
     wait = sleep_then_spin(clock)
     bare_lat: list[np.ndarray] = []
-    full_lat: list[np.ndarray] = []
-    full_work: list[np.ndarray] = []
-    overruns = 0
     report = rt.apply(config.runtime.realtime)
+    blocks = max(2, round(duration_s / BLOCK_S))
+    full_cycles = round((blocks // 2) * BLOCK_S / period_s) + 16 * blocks
+    full_stats = LoopStats(period_ns, capacity=full_cycles)
+    sim_clock = PausedClock()
     try:
         with tempfile.TemporaryDirectory(prefix="gpcd-bench-") as tmp:
-            blocks = max(2, round(duration_s / BLOCK_S))
-            for b in range(blocks):
-                stats = LoopStats(period_ns, capacity=round(2 * BLOCK_S / period_s) + 16)
-                loop = Loop(period_ns, clock, wait, stats)
-                if progress is not None:
-                    progress(b, blocks)
-                if b % 2 == 0:
-                    loop.run(_Bare(clock, clock() + round(BLOCK_S * 1e9)))
-                    bare_lat.append(stats.latencies_us())
-                    continue
-                service = _full_service(cfg, Path(tmp), clock, stats)
-                loop.on_overrun = service.on_overrun
-                try:
-                    loop.run(_Block(service, clock, clock() + round(BLOCK_S * 1e9)))
-                finally:
-                    service.close()
-                full_lat.append(stats.latencies_us())
-                full_work.append(stats.work_us())
-                overruns += stats.overruns
+            sim_run = _SimRun(cfg, Path(tmp), sim_clock, full_stats)
+            try:
+                for b in range(blocks):
+                    if progress is not None:
+                        progress(b, blocks)
+                    if b % 2 == 0:
+                        stats = LoopStats(period_ns, capacity=round(2 * BLOCK_S / period_s) + 16)
+                        loop = Loop(period_ns, clock, wait, stats)
+                        loop.run(_Bare(clock, clock() + round(BLOCK_S * 1e9)))
+                        bare_lat.append(stats.latencies_us())
+                        continue
+                    sim_clock.resume()
+                    service = sim_run.current()
+                    loop = Loop(period_ns, sim_clock, sleep_then_spin(sim_clock), full_stats,
+                                on_overrun=service.on_overrun)
+                    loop.run(_Block(service, sim_clock, sim_clock() + round(BLOCK_S * 1e9)))
+                    sim_clock.pause()
+            finally:
+                sim_run.close()
             if progress is not None:
                 progress(blocks, blocks)
     finally:
         rt.release(report)
     late_us = period_s * 1e6 / 10
     bare = np.concatenate(bare_lat)
-    full = np.concatenate(full_lat)
+    full = full_stats.latencies_us()
     return {
         "period_s": period_s,
         "horizon": cfg.controller.horizon,
         "duration_s": duration_s,
         "late_threshold_us": late_us,
         "bare": _summary(bare, late_us),
-        "daemon": {**_summary(full, late_us), "work_us": percentiles(np.concatenate(full_work)),
-                   "overruns": overruns},
+        "daemon": {**_summary(full, late_us), "work_us": percentiles(full_stats.work_us()),
+                   "overruns": full_stats.overruns},
         "step_us": time_step(cfg),
+        "sim": {"initial_tilt_deg": cfg.sim.initial_tilt_deg,
+                "disturbances": len(cfg.sim.disturbances), "duration_s": cfg.sim.duration_s,
+                "restarts": sim_run.restarts, "faults": sim_run.faults},
         "realtime": {"applied": list(report.applied), "warnings": list(report.warnings)},
     }
 
