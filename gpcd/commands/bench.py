@@ -102,8 +102,8 @@ def main(args: argparse.Namespace) -> int:
         sim = result["sim"]
         faults = f", faults: {'; '.join(sim['faults'])}" if sim["faults"] else ""
         print(f"timed on the config's simulation: from {sim['initial_tilt_deg']:g} deg, "
-              f"{sim['disturbances']} disturbances, restarted {sim['restarts']} times at its "
-              f"{sim['duration_s']:g} s or a fault{faults}")
+              f"{sim['disturbances']} disturbances, restarted {sim['restarts']} times (at "
+              f"sim.duration_s = {sim['duration_s']:g} s or a fault){faults}")
         for warning in result["realtime"]["warnings"]:
             print(f"warning: {warning}")
         if v["holds_rate"]:
