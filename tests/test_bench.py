@@ -132,15 +132,24 @@ def test_the_full_blocks_are_one_run_restarted_at_its_end() -> None:
     assert r["daemon"]["cycles"] >= 45
     fall = bench.run(parse("sim: {initial_tilt_deg: 19}\nmotor: {voltage_limit: 2}\n", "t"),
                      0.01, 1.5)
-    assert fall["sim"]["faults"] and fall["sim"]["faults"][0].startswith("tilt")
+    # Built while plant time stands still, each run engages at 19° (inside the 20° window)
+    # and falls past 35° in about 0.21 s: a tilt fault in each of the three full blocks.
+    assert fall["sim"]["restarts"] == 2 and len(fall["sim"]["faults"]) == 3
+    assert all(f.startswith("tilt") for f in fall["sim"]["faults"])
 
 
-def test_the_paused_clock_stops_while_paused() -> None:
+def test_the_paused_clock_stands_still_while_paused() -> None:
+    """It starts paused; resumed it runs with the monotonic clock, less every pause."""
     clock = bench.PausedClock()
-    clock.pause()
     t0 = clock()
     time.sleep(0.02)
-    assert clock() - t0 >= 15_000_000  # still the monotonic clock until resumed ...
+    assert clock() == t0
     clock.resume()
+    time.sleep(0.02)
     t1 = clock()
-    assert t1 - t0 < 5_000_000  # ... then less the pause
+    assert 15_000_000 <= t1 - t0 < 1_000_000_000
+    clock.pause()
+    time.sleep(0.02)
+    assert clock() - t1 < 5_000_000
+    clock.resume()
+    assert clock() - t1 < 5_000_000

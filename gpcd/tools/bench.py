@@ -28,6 +28,7 @@ from drivers.registry import build_all
 from gpcd.config import Config
 from gpcd.controller import make_step
 from gpcd.gain import gain_for
+from gpcd.gpc import Gain
 from gpcd.runtime import logs, rt
 from gpcd.runtime.clock import VirtualClock
 from gpcd.runtime.loop import Loop, LoopStats, percentiles, sleep_then_spin
@@ -64,19 +65,22 @@ def bench_config(config: Config, period_s: float) -> Config:
 
 
 class PausedClock:
-    """The monotonic clock [ns] less the time spent paused: the full blocks' plant time."""
+    """The monotonic clock [ns] less the time spent paused, standing still while paused: the
+    full blocks' plant time. It starts paused."""
 
     __slots__ = ("paused_ns", "since_ns")
 
     def __init__(self) -> None:
         self.paused_ns = 0
-        self.since_ns: int | None = None
+        self.since_ns: int | None = time.monotonic_ns()
 
     def __call__(self) -> int:
-        return time.monotonic_ns() - self.paused_ns
+        since = self.since_ns
+        return (time.monotonic_ns() if since is None else since) - self.paused_ns
 
     def pause(self) -> None:
-        self.since_ns = time.monotonic_ns()
+        if self.since_ns is None:
+            self.since_ns = time.monotonic_ns()
 
     def resume(self) -> None:
         if self.since_ns is not None:
@@ -95,6 +99,7 @@ class _SimRun:
         self.clock = clock
         self.stats = stats
         self.duration_ns = round(config.sim.duration_s * 1e9)
+        self.gain = gain_for(config)
         self.service: DaemonService | None = None
         self.supervisor = Supervisor(armed=True)
         self.start_ns = 0
@@ -113,7 +118,7 @@ class _SimRun:
         self.supervisor = Supervisor(armed=True)
         self.start_ns = self.clock()
         self.service = _full_service(self.config, self.workdir, self.clock, self.stats,
-                                     self.supervisor)
+                                     self.supervisor, self.gain)
         return self.service
 
     def close(self) -> None:
@@ -153,10 +158,10 @@ class _Block:
 
 
 def _full_service(config: Config, workdir: Path, clock: Any, stats: LoopStats,
-                  supervisor: Supervisor) -> DaemonService:
+                  supervisor: Supervisor, gain: Gain) -> DaemonService:
     """The daemon's own wiring (telemetry file, control socket) on sim drivers, silent."""
     drivers = build_all(DriverContext.from_config(config, clock))
-    return build_service(config, drivers, supervisor, clock, gain=gain_for(config),
+    return build_service(config, drivers, supervisor, clock, gain=gain,
                          telemetry_path=workdir / "telemetry.csv",
                          socket_path=workdir / "control.sock", state_dir=None,
                          log=logs.silent(), stats=stats)
@@ -276,8 +281,8 @@ def run(config: Config, period_s: float, duration_s: float,
                         loop.run(_Bare(clock, clock() + round(BLOCK_S * 1e9)))
                         bare_lat.append(stats.latencies_us())
                         continue
+                    service = sim_run.current()  # built while the plant's time stands still
                     sim_clock.resume()
-                    service = sim_run.current()
                     loop = Loop(period_ns, sim_clock, sleep_then_spin(sim_clock), full_stats,
                                 on_overrun=service.on_overrun)
                     loop.run(_Block(service, sim_clock, sim_clock() + round(BLOCK_S * 1e9)))
