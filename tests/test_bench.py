@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from drivers.base import Sample
 from gpcd.cli import main
 from gpcd.config import parse
 from gpcd.tools import bench, simulate
@@ -108,15 +109,20 @@ def test_the_step_is_timed_on_the_recovery() -> None:
     config = parse("sim: {initial_tilt_deg: 18, duration_s: 2}\n", "t")
     inputs = bench.record_inputs(config, 20_000)
     assert len(inputs) == 200  # sim.duration_s at T = 10 ms
-    first = inputs[0][0]
-    assert first is not None and math.degrees(first.value) == pytest.approx(18.0)
+    assert inputs.has_body[0] and math.degrees(inputs.body_value[0]) == pytest.approx(18.0)
     from gpcd.controller import make_step
     from gpcd.gain import gain_for
     from gpcd.safety import Supervisor
 
     step = make_step(config, gain_for(config), Supervisor(armed=True))
-    step.reset(inputs[0][2])
-    u = [step.step(s1, s2, now) for s1, s2, now in inputs]
+    step.reset(inputs.now_ns[0])
+    u = []
+    for i in range(len(inputs)):
+        body, wheel = Sample(), Sample()
+        body.value, body.stamp_ns = inputs.body_value[i], inputs.body_stamp_ns[i]
+        wheel.value, wheel.stamp_ns = inputs.wheel_value[i], inputs.wheel_stamp_ns[i]
+        u.append(step.step(body if inputs.has_body[i] else None,
+                           wheel if inputs.has_wheel[i] else None, inputs.now_ns[i]))
     np.testing.assert_array_equal(u, simulate.run(config, 2.0).columns["u"])
     assert max(abs(v) for v in u) > 1.9  # the recovery's peak, not the rest's
     assert bench.time_step(config, calls=500)["replayed_cycles"] == 200

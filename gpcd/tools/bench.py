@@ -18,6 +18,7 @@ import math
 import tempfile
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -172,12 +173,34 @@ def _summary(lat_us: np.ndarray, late_threshold_us: float) -> dict[str, Any]:
             "late_share": float(np.mean(lat_us > late_threshold_us)) if lat_us.size else None}
 
 
-Polled = tuple[Sample | None, Sample | None, int]
-"""What one cycle gave the step: the inclinometer's and the encoder's sample (None: nothing
-new) and the cycle's time [ns]."""
+@dataclass
+class Inputs:
+    """What the step was given, cycle by cycle: each sensor's sample (value, stamp [ns]) or
+    none new (``has_*`` False), and the cycle's time [ns]. Flat lists of numbers, so a replay
+    keeps no heap of objects for the garbage collector to walk."""
+
+    has_body: list[bool] = field(default_factory=list)
+    body_value: list[float] = field(default_factory=list)
+    body_stamp_ns: list[int] = field(default_factory=list)
+    has_wheel: list[bool] = field(default_factory=list)
+    wheel_value: list[float] = field(default_factory=list)
+    wheel_stamp_ns: list[int] = field(default_factory=list)
+    now_ns: list[int] = field(default_factory=list)
+
+    def add(self, body: Sample | None, wheel: Sample | None, now_ns: int) -> None:
+        self.has_body.append(body is not None)
+        self.body_value.append(0.0 if body is None else body.value)
+        self.body_stamp_ns.append(0 if body is None else body.stamp_ns)
+        self.has_wheel.append(wheel is not None)
+        self.wheel_value.append(0.0 if wheel is None else wheel.value)
+        self.wheel_stamp_ns.append(0 if wheel is None else wheel.stamp_ns)
+        self.now_ns.append(now_ns)
+
+    def __len__(self) -> int:
+        return len(self.now_ns)
 
 
-def record_inputs(config: Config, cycles: int) -> list[Polled]:
+def record_inputs(config: Config, cycles: int) -> Inputs:
     """The step's inputs over the first ``cycles`` cycles of the config's simulation (lockstep,
     virtual clock), up to ``sim.duration_s`` or the first safety fault."""
     clock = VirtualClock()
@@ -187,47 +210,48 @@ def record_inputs(config: Config, cycles: int) -> list[Polled]:
     step.reset(clock())
     period_ns = round(config.controller.period_s * 1e9)
     n = max(1, min(cycles, round(config.sim.duration_s * 1e9 / period_ns)))
-    polled: list[Polled] = []
+    inputs = Inputs()
     for _ in range(n):
         now = clock()
         s1, s2 = drivers.inclinometer.poll(), drivers.encoder.poll()
-        polled.append((_copy(s1), _copy(s2), now))
+        inputs.add(s1, s2, now)
         drivers.motor.write(step.step(s1, s2, now))
         if supervisor.state == FAULT:
             break
         clock.advance(period_ns)
-    return polled
+    return inputs
 
 
-def _copy(sample: Sample | None) -> Sample | None:
-    if sample is None:
-        return None
-    out = Sample()
-    out.value, out.stamp_ns = sample.value, sample.stamp_ns
-    return out
-
-
-def time_step(config: Config, calls: int = 20_000) -> dict[str, float | None]:
+def time_step(config: Config, calls: int = 20_000) -> dict[str, float | int | None]:
     """The controller step alone [µs per call]: p50 and p99 over batches of 100 calls, replaying
     the inputs of the config's simulation (:func:`record_inputs`) — the commands, and any
-    constraint a law meets, are those of the closed loop — from its start again at its end."""
+    constraint a law meets, are those of the closed loop — from its start again at its end.
+    Each call is timed on its own (perf_counter_ns around it, ~0.1 µs of it the timer's)."""
     inputs = record_inputs(config, calls)
     supervisor = Supervisor(armed=True)
     step = make_step(config, gain_for(config), supervisor)
+    body, wheel = Sample(), Sample()
     batch = 100
     per_call = np.empty(max(1, calls // batch))
     clock = time.perf_counter_ns
-    i = len(inputs)
+    n = len(inputs)
+    i = n
     for b in range(per_call.size):
         elapsed = 0
         for _ in range(batch):
-            if i == len(inputs):
+            if i == n:
                 supervisor.state = IDLE  # the replay restarts as recorded, armed
-
                 supervisor.fault_reason = None
-                step.reset(inputs[0][2])
+                step.reset(inputs.now_ns[0])
                 i = 0
-            s1, s2, now = inputs[i]
+            s1 = s2 = None
+            if inputs.has_body[i]:
+                body.value, body.stamp_ns = inputs.body_value[i], inputs.body_stamp_ns[i]
+                s1 = body
+            if inputs.has_wheel[i]:
+                wheel.value, wheel.stamp_ns = inputs.wheel_value[i], inputs.wheel_stamp_ns[i]
+                s2 = wheel
+            now = inputs.now_ns[i]
             i += 1
             t0 = clock()
             step.step(s1, s2, now)
@@ -235,7 +259,7 @@ def time_step(config: Config, calls: int = 20_000) -> dict[str, float | None]:
         per_call[b] = elapsed / batch / 1000.0
     return {"p50": round(float(np.median(per_call)), 2),
             "p99": round(float(np.percentile(per_call, 99)), 2),
-            "replayed_cycles": len(inputs)}
+            "replayed_cycles": n}
 
 
 def verdict(report: dict[str, Any], max_late_share: float = MAX_LATE_SHARE,
