@@ -142,8 +142,9 @@ def _main(args: argparse.Namespace, stack: ExitStack) -> int:
     for row in summary["by_y"]:
         run, rng = row[f"{x.name}_interval"], row[f"{x.name}_range"]
         where = "none" if run is None else f"{run[0]:g} .. {run[1]:g}"
+        holes = "" if row["all_stable_in_range"] else ", not all stable"
         span = ("" if rng is None or rng == run else
-                f"  (stable points span {rng[0]:g} .. {rng[1]:g}, not all stable)")
+                f"  (stable points span {rng[0]:g} .. {rng[1]:g}{holes})")
         print(f"  {y.name} = {row[y.name]:<10g} {where}{span}")
     box = summary["stable_box"]
     if box is not None:
