@@ -166,6 +166,7 @@ def test_simulate_json_on_config_sim_yaml_is_unchanged(cli: Cli) -> None:
     assert r.status == 0
     summary = json.loads(r.out)
     assert (summary.pop("stable"), summary.pop("fault")) == (True, None)
+    assert summary.pop("torque_ripple_nm") < 1e-12  # added later: the torque at rest
     assert summary == pytest.approx({
         "final_tilt_deg": -4.584078074852692e-24, "settling_time_s": 1.0,
         "peak_torque_nm": 1.9489050104454235, "peak_wheel_speed_rad_s": 661.0107634165652,
