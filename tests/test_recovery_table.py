@@ -19,10 +19,9 @@ def test_overlays_merge_mapping_by_mapping() -> None:
     assert base["sim"]["sensors"] == "ideal"  # not changed
 
 
-def test_the_wheel_limit_variant_applies_to_cgpc_only(tmp_path: Path,
-                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_wheel_limit_variant_applies_to_cgpc_only() -> None:
     """gpc and lqr get the fault variant, not the constraint only cgpc has; the texts parse
-    with each overlay applied (a cgpc config is only read here: its kind is another branch's)."""
+    with each overlay applied."""
     cases = rt.table_cases([rt.Law("gpc", "config/sim.yaml"), rt.Law("lqr", "config/lqr.yaml")])
     names = {(law.name, sensors, v.name) for law, sensors, v, _ in cases}
     assert len(cases) == 8 and not any("wheel limit" in n for _, _, n in names)
@@ -30,13 +29,14 @@ def test_the_wheel_limit_variant_applies_to_cgpc_only(tmp_path: Path,
         c = parse(text, "t")
         assert c.sim.sensors == sensors and c.controller.kind == law.name
         assert c.safety.max_wheel_speed_rad_s == (450 if "450" in variant.name else 1500)
-    fake = tmp_path / "config"
-    fake.mkdir()
-    (fake / "cgpc.yaml").write_text("controller: {kind: cgpc}\n")
-    monkeypatch.setattr(rt, "ROOT", tmp_path)
+        assert "constraints" not in text
     cgpc = rt.table_cases([rt.Law("cgpc", "config/cgpc.yaml")])
     assert [v.name for _, s, v, _ in cgpc if s == "ideal"] == [v.name for v in rt.VARIANTS]
-    assert "wheel_speed_rad_s: 400" in cgpc[1][3] and "realistic" in cgpc[-1][3]
+    by_name = {v.name: text for _, s, v, text in cgpc if s == "ideal"}
+    limited = parse(by_name["wheel limit 400 rad/s, fault 450"], "t")
+    assert limited.controller.constraints.wheel_speed_rad_s == 400
+    assert limited.safety.max_wheel_speed_rad_s == 450
+    assert "realistic" in cgpc[-1][3]
 
 
 def test_chatter_at_rest_is_zero_with_ideal_sensors_and_not_with_realistic() -> None:

@@ -63,12 +63,17 @@ class Variant:
 
 VARIANTS: tuple[Variant, ...] = (
     Variant("as configured", {}),
-    Variant("wheel limit 400 rad/s", {"controller": {"constraints": {"wheel_speed_rad_s": 400}}},
-            frozenset({"cgpc"})),
     Variant("max_wheel_speed_rad_s 450", {"safety": {"max_wheel_speed_rad_s": 450}}),
+    Variant("wheel limit 400 rad/s, fault 450",
+            {"controller": {"constraints": {"wheel_speed_rad_s": 400}},
+             "safety": {"max_wheel_speed_rad_s": 450}}, frozenset({"cgpc"})),
+    Variant("wheel limit 1350 rad/s", {"controller": {"constraints": {"wheel_speed_rad_s": 1350}}},
+            frozenset({"cgpc"})),
 )
-"""Each variant of a law: as configured; cgpc's soft wheel-speed constraint (only cgpc has
-``controller.constraints``); the safety fault on the wheel speed lowered (every law)."""
+"""Each variant of a law: as configured; the safety fault on the wheel speed lowered to 450 rad/s
+(every law: a small DC motor runs out near 400); for cgpc, the only law with
+``controller.constraints``, its soft wheel-speed bound under that fault (400 rad/s, fault 450)
+and under the configured one (1350 rad/s, fault 1500)."""
 
 SENSORS: dict[str, dict[str, Any]] = {
     "ideal": {"sim": {"sensors": "ideal"}},
