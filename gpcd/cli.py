@@ -43,6 +43,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "probe": ("probe", "read the sensors live; the motor is not touched"),
     "jog": ("jog", "a small torque pulse, pendulum held, to check the encoder and motor signs"),
     "config": ("config", "list the packaged configs, print one (a start for your own)"),
+    "monitor": ("monitor", "live view of the running daemon in a browser (read-only)"),
 }
 """Command → (its module of :mod:`gpcd.commands`, whose ``register(subparsers)`` adds it with
 its arguments; the one-line help ``gpcd --help`` shows)."""

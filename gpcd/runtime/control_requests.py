@@ -22,6 +22,7 @@ from gpcd.runtime.telemetry import CsvWriter
 from gpcd.safety import FAULT, STOPPING
 
 if TYPE_CHECKING:
+    from gpcd.runtime.publish import Publisher
     from gpcd.runtime.service import ChangeLog, ControlCycle
 
 STATUS_WINDOW = 4096
@@ -50,6 +51,8 @@ class ControlRequests:
         self.answers: dict[str, Callable[[], dict[str, Any]]] = {
             "status": self._status, "stop": self._stop, "arm": self._arm, "reset": self._reset}
         self.server = None if socket_path is None else ControlServer(socket_path, self.handle)
+        self.publisher: Publisher | None = None
+        """The live feed, when the service has one (its counters in the status)."""
 
     def serve(self, now_ns: int) -> None:
         """One bounded slice of the socket's work."""
@@ -125,6 +128,7 @@ class ControlRequests:
             "control_refused": 0 if self.server is None else self.server.refused,
             "log_dropped": logs.dropped(),
             "telemetry": self._telemetry_status(),
+            "monitor": None if self.publisher is None else self.publisher.status(),
             "drivers": {role: {"kind": self.config.drivers.spec(role).kind,
                                **d.counters(), "bad_bytes": d.bad_bytes,
                                "warning": d.warning}

@@ -4,7 +4,8 @@
   and the overrun policy;
 - :class:`SlackScheduler`, what runs in the slack after the motor write, in bounded slices:
   systemd notifications, state changes and driver warnings to the log (a fault on disk first),
-  the stop checks, telemetry rows to the CSV, one control-socket slice, a young-generation gc;
+  the stop checks, telemetry rows to the CSV, then to the live feed's subscribers
+  (:mod:`gpcd.runtime.publish`, lossy), one control-socket slice, a young-generation gc;
 - :class:`gpcd.runtime.control_requests.ControlRequests`, the control socket's requests and the
   status report.
 
@@ -28,6 +29,8 @@ from gpcd.runtime import faultlatch, logs
 from gpcd.runtime.control_requests import ControlRequests
 from gpcd.runtime.cycle import Cycle, wire
 from gpcd.runtime.loop import SPIN_NS, LoopStats
+from gpcd.runtime.publish import SOCKET_FILE as FEED_FILE
+from gpcd.runtime.publish import Publisher
 from gpcd.runtime.sdnotify import Notifier
 from gpcd.runtime.telemetry import CsvWriter
 from gpcd.safety import FAULT, STATE_NAMES, STOPPING, Supervisor
@@ -185,11 +188,13 @@ class SlackScheduler:
     def __init__(self, control: ControlCycle, changes: ChangeLog, requests: ControlRequests,
                  writer: CsvWriter | None, notifier: Notifier, log: Any, *,
                  period_s: float, end_ns: int | None = None,
-                 on_ready: Callable[[], None] | None = None) -> None:
+                 on_ready: Callable[[], None] | None = None,
+                 publisher: Publisher | None = None) -> None:
         self.control = control
         self.changes = changes
         self.requests = requests
         self.writer = writer
+        self.publisher = publisher
         self.notifier = notifier
         self.log = log
         self.period_s = period_s
@@ -232,6 +237,9 @@ class SlackScheduler:
         writer = self.writer
         if writer is not None and writer.error is None:
             self._telemetry(writer, now, budget_end)
+        publisher = self.publisher  # after the CSV: the lossless record has the slack first
+        if publisher is not None and clock() < budget_end:
+            publisher.publish(now, budget_end)
         if clock() < budget_end:
             self.requests.serve(now)
         if now - self.last_gc_ns > GC_INTERVAL_NS and clock() < budget_end:
@@ -267,8 +275,8 @@ class SlackScheduler:
 
 class DaemonService:
     """The loop's service (:meth:`cycle` of :class:`ControlCycle`, :meth:`slack` of
-    :class:`SlackScheduler`) and what it holds open: the telemetry file and the control
-    socket, closed by :meth:`close`."""
+    :class:`SlackScheduler`) and what it holds open: the telemetry file, the control socket
+    and the live feed's socket, closed by :meth:`close`."""
 
     def __init__(self, control: ControlCycle, scheduler: SlackScheduler,
                  requests: ControlRequests, stats: LoopStats, log: Any) -> None:
@@ -286,11 +294,15 @@ class DaemonService:
         return self.scheduler.writer
 
     def close(self) -> None:
-        """Write the pending telemetry and close it, then the control socket; each attempted."""
+        """Write the pending telemetry and close it, then the control socket and the live
+        feed; each attempted."""
         writer = self.writer
         if writer is not None:
             attempt(self.log, "telemetry close", writer.close)
         attempt(self.log, "control socket close", self.requests.close)
+        publisher = self.scheduler.publisher
+        if publisher is not None:
+            attempt(self.log, "live feed close", publisher.close)
 
 
 def build_service(config: Config, drivers: Drivers, supervisor: Supervisor, clock: Clock, *,
@@ -300,8 +312,9 @@ def build_service(config: Config, drivers: Drivers, supervisor: Supervisor, cloc
                   on_ready: Callable[[], None] | None = None, dry_run: bool = False,
                   stats: LoopStats | None = None) -> DaemonService:
     """The daemon's service on ``drivers``: the wiring of :func:`gpcd.runtime.cycle.wire`, its
-    telemetry CSV at ``telemetry_path`` and its control socket at ``socket_path`` (each None:
-    none). One wiring for ``gpcd start``, ``gpcd bench`` and the tests."""
+    telemetry CSV at ``telemetry_path``, its control socket at ``socket_path`` and the live
+    feed (:mod:`gpcd.runtime.publish`) beside it (each None: none). One wiring for
+    ``gpcd start``, ``gpcd bench`` and the tests."""
     period_s = config.controller.period_s
     log = log if log is not None else logs.get()
     stats = stats if stats is not None else LoopStats(round(period_s * 1e9))
@@ -320,8 +333,18 @@ def build_service(config: Config, drivers: Drivers, supervisor: Supervisor, cloc
         requests = ControlRequests(config, control, drivers, stats, writer, changes,
                                    socket_path=socket_path, state_dir=state_dir,
                                    dry_run=dry_run)
+        undo.callback(requests.close)
+        publisher = None
+        if socket_path is not None:
+            publisher = Publisher(
+                socket_path.with_name(FEED_FILE), work.ring, clock,
+                {"period_s": period_s, "u_max_nm": config.motor.torque_limit_nm,
+                 "arming": config.safety.arming, "config": config.source},
+                lambda: control.first_deadline_ns)
+            requests.publisher = publisher
         undo.pop_all()
     scheduler = SlackScheduler(control, changes, requests, writer,
                                notifier if notifier is not None else Notifier.from_environ({}),
-                               log, period_s=period_s, end_ns=end_ns, on_ready=on_ready)
+                               log, period_s=period_s, end_ns=end_ns, on_ready=on_ready,
+                               publisher=publisher)
     return DaemonService(control, scheduler, requests, stats, log)
