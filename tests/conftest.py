@@ -25,6 +25,7 @@ EVERY_TEST = frozenset({"*"})
 
 TIMING: dict[str, frozenset[str]] = {
     "test_timing.py": EVERY_TEST,
+    "test_monitor_timing.py": EVERY_TEST,
     "test_bench.py": frozenset({"test_a_real_bench_reports_progress_on_stderr_and_json_on_stdout"}),
 }
 """Test module → the tests (function names, parameters aside) that measure time percentiles."""
@@ -73,6 +74,9 @@ INTEGRATION: dict[str, frozenset[str]] = {
         "test_daemon_holds_the_emulated_pendulum_across_processes",
         "test_emulate_refuses_a_missing_folder_and_prints_json",
     }),
+    "test_monitor_browser.py": EVERY_TEST,
+    "test_monitor_daemon.py": EVERY_TEST,
+    "test_monitor_timing.py": EVERY_TEST,
     "test_logs.py": frozenset({
         "test_a_librarys_stderr_under_journald_is_an_error_line",
         "test_not_on_the_journal_no_prefix",

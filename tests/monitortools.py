@@ -65,10 +65,12 @@ def daemon(config: Path, duration_s: float | None = None) -> Iterator[subprocess
 
 
 @contextmanager
-def monitor(config: Path, *extra: str) -> Iterator[str]:
-    """``gpcd monitor`` on a free loopback port; yields the page's URL."""
-    p = subprocess.Popen([*GPCD, "monitor", "--config", str(config), "--listen", "127.0.0.1:0",
-                          *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+def monitor(config: Path | None, *extra: str) -> Iterator[str]:
+    """``gpcd monitor`` on a free loopback port (on ``config``, else as ``extra`` says: a
+    ``--runtime-dir``); yields the page's URL."""
+    where = ["--config", str(config)] if config is not None else []
+    p = subprocess.Popen([*GPCD, "monitor", *where, "--listen", "127.0.0.1:0", *extra],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert p.stdout is not None
         line = p.stdout.readline()
@@ -78,6 +80,27 @@ def monitor(config: Path, *extra: str) -> Iterator[str]:
     finally:
         p.terminate()
         p.communicate(timeout=10)
+
+
+CONSUMER = """
+import sys, urllib.request
+with urllib.request.urlopen(sys.argv[1]) as r:
+    while r.read1(65536):
+        pass
+"""
+
+
+@contextmanager
+def consumer(url: str) -> Iterator[None]:
+    """A client reading ``url``'s stream in another process (not this one's interpreter, whose
+    loop is being measured)."""
+    p = subprocess.Popen([sys.executable, "-c", CONSUMER, url + "api/stream"],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        yield
+    finally:
+        p.terminate()
+        p.wait(10)
 
 
 def get_json(url: str) -> Any:

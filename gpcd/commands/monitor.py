@@ -19,7 +19,7 @@ MAX_RATE = 1000.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    p = sub.add_parser("monitor", help="live view of the running daemon in a browser")
+    p = sub.add_parser("monitor", help="live view of the running daemon in a browser (read-only)")
     p.add_argument("--config", metavar="FILE", help="YAML config (default: packaged sim)")
     p.add_argument("--runtime-dir", metavar="DIR",
                    help="the daemon's runtime directory; the config is then not read")

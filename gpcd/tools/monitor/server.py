@@ -42,6 +42,8 @@ KEEPALIVE_S = 10.0
 """An SSE comment this often when no row comes (no daemon): proxies keep the stream open [s]."""
 STATUS_TIMEOUT_S = 1.0
 """How long ``/api/status`` waits for the daemon's answer [s]."""
+SHUTDOWN_S = 0.5
+"""On SIGTERM, open streams get this long before they are cut [s]."""
 READ_ONLY = frozenset({"GET", "HEAD"})
 
 
@@ -87,7 +89,6 @@ def make_app(runtime_dir: Path, rate: float) -> web.Application:
     the application does."""
     hub = Hub(runtime_dir, rate)
     app = web.Application(middlewares=[guard])
-    app["hub"] = hub
 
     async def feed_task(app: web.Application) -> AsyncIterator[None]:
         task = asyncio.create_task(hub.feed.run())
@@ -159,7 +160,8 @@ def serve(runtime_dir: Path, host: str, port: int, rate: float,
 
 async def _serve(app: web.Application, host: str, port: int,
                  ready: Callable[[str], None]) -> None:
-    runner = web.AppRunner(app, access_log=None, handle_signals=False)
+    runner = web.AppRunner(app, access_log=None, handle_signals=False,
+                           shutdown_timeout=SHUTDOWN_S)
     await runner.setup()
     try:
         site = web.TCPSite(runner, host, port, reuse_address=True)

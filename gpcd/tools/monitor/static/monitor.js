@@ -102,7 +102,8 @@
     if (mon.paused || !buf) return;
     for (const id in mon.plots) {
       const p = mon.plots[id];
-      const data = [buf.t].concat(p.columns.map((c) => buf[c]));
+      // copies: the buffers go on growing while a paused plot holds its data
+      const data = [buf.t.slice()].concat(p.columns.map((c) => buf[c].slice()));
       if (p.clamp) {
         const m = mon.uMax === null ? NaN : mon.uMax;
         data.push(buf.t.map(() => m), buf.t.map(() => -m));

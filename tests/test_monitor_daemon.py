@@ -1,0 +1,56 @@
+"""``gpcd monitor`` against a real sim daemon, both as processes: the stream is the CSV's rows of
+the same cycles, and it survives a daemon restart."""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("aiohttp")
+import monitortools as mt  # noqa: E402
+
+
+def test_stream_rows_are_the_csv_rows_of_the_same_cycles(tmp_path: Path) -> None:
+    config = mt.sim_config(tmp_path, 0.01)
+    with mt.daemon(config), mt.monitor(config, "--rate", "1000") as url:
+        sse = mt.Sse(url + "api/stream")
+        rows = sse.take(150)  # 100 Hz at up to 1000 rows/s: every cycle
+        sse.close()
+    csv = mt.csv_rows(tmp_path / "telemetry.csv")
+    cycles = [r["cycle"] for r in rows]
+    assert cycles == list(range(cycles[0], cycles[0] + 150))
+    for row in rows:
+        line = csv[row["cycle"]]
+        assert list(row) == list(line)  # the CSV's columns, in its order
+        for name, value in row.items():
+            if isinstance(value, str) or name in ("cycle", "bad_bytes"):
+                assert str(value) == line[name], (name, row["cycle"])
+            else:
+                assert math.isclose(value, float(line[name]), rel_tol=1e-8, abs_tol=1e-300), (
+                    name, row["cycle"])
+
+
+def test_the_monitor_reconnects_across_a_daemon_restart(tmp_path: Path) -> None:
+    config = mt.sim_config(tmp_path, 0.01)
+    with mt.monitor(config) as url:
+        assert mt.get_json(url + "api/status") == {"state": "not running"}
+        sse = mt.Sse(url + "api/stream", timeout_s=20)
+        with mt.daemon(config) as first:
+            before = sse.take(5)
+            pid1 = mt.get_json(url + "api/status")["pid"]
+            assert pid1 == first.pid
+        mt.wait_until(lambda: mt.get_json(url + "api/status") == {"state": "not running"},
+                      5, "no daemon")
+        assert mt.get_json(url + "api/info")["connected"] is False
+        time.sleep(0.3)
+        with mt.daemon(config) as second:
+            after = sse.take(5)
+            assert mt.get_json(url + "api/status")["pid"] == second.pid
+            assert mt.get_json(url + "api/info")["connected"] is True
+        sse.close()
+    assert before[-1]["cycle"] >= 0
+    assert after[0]["cycle"] < before[-1]["cycle"] + 100  # the new daemon's cycles, from 0
+    assert after[0]["t"] < 2.0
