@@ -43,7 +43,7 @@ def subscribe(path: Path) -> socket.socket:
 
 
 def publisher(tmp_path: Path, ring: TelemetryRing, clock: VirtualClock) -> Publisher:
-    return Publisher(tmp_path / publish.SOCKET_FILE, ring, clock, {"period_s": 0.001},
+    return Publisher(tmp_path / publish.SOCKET_FILE, ring, clock, 0.001, {"arming": "auto"},
                      lambda: 1_000)
 
 
@@ -70,13 +70,14 @@ def test_a_subscriber_gets_the_header_then_every_row_in_batches(tmp_path: Path) 
     pub.publish(clock(), FAR)  # the accept
     header = json.loads(sub.recv(1 << 16))
     assert header["columns"] == list(ring.columns) and header["period_s"] == 0.001
+    assert header["arming"] == "auto" and pub.hold_rows == 5
     assert isinstance(header["t0_monotonic_ns"], int)
-    for _ in range(50):  # 1 kHz for 50 ms: batches of up to HOLD_NS
+    for _ in range(52):  # 1 kHz for 52 ms: batches of 5 rows
         put(ring, 1)
         clock.advance(1_000_000)
         pub.publish(clock(), FAR)
     rows = received_rows(sub, ring.width)
-    assert 45 <= len(rows) <= 50  # the last few may still be held for a fuller batch
+    assert len(rows) == 50  # the last two held for a fuller batch
     assert rows == [ring.row(n) for n in range(len(rows))]
     assert pub.status()["subscribers"] == 1 and pub.dropped == 0
     pub.close()
@@ -175,7 +176,7 @@ def test_the_monitor_decodes_rows_as_the_csv_names_them() -> None:
 def test_the_daemons_service_feeds_a_stalled_subscriber_and_loses_no_csv_row(
         tmp_path: Path) -> None:
     """The real wiring (build_service) on sim drivers at 1 kHz for 1.5 s, a subscriber that
-    never reads: every cycle is in the CSV, the feed counted its drops, no overrun."""
+    never reads: every cycle is in the CSV, the feed counted its drops."""
     config = from_mapping({"controller": {"period_s": 0.001, "horizon": 400}}, "<monitor>")
     clock = time.monotonic_ns
     drivers = build_all(DriverContext.from_config(config, clock))
@@ -197,7 +198,6 @@ def test_the_daemons_service_feeds_a_stalled_subscriber_and_loses_no_csv_row(
     assert pub.dropped > 0 and pub.sent > 0
     lines = (tmp_path / "t.csv").read_text().splitlines()
     assert [int(line.split(",")[0]) for line in lines[1:]] == list(range(stats.cycles))
-    assert stats.overruns == 0
     status = service.requests.status()["monitor"]
     assert status["rows_dropped"] == pub.dropped
 

@@ -31,7 +31,7 @@ class FakeDaemon:
         self.ring = TelemetryRing(8192, with_truth=True)
         self.clock_ns = 10_000_000_000
         self.pub = Publisher(run / publish.SOCKET_FILE, self.ring, lambda: self.clock_ns,
-                             {"period_s": PERIOD_S, "u_max_nm": 2.5, "arming": "manual"},
+                             PERIOD_S, {"u_max_nm": 2.5, "arming": "manual"},
                              lambda: 10_000_000_000)
         self.control = ControlServer(run / "control.sock",
                                      lambda r: {"ok": True, "state": "idle", "pid": pid})

@@ -39,9 +39,9 @@ MAX_SUBSCRIBERS = 4
 """Subscribers served at once; a further one is accepted and closed at once."""
 MAX_BATCH_ROWS = 128
 """Most rows in one message: 16 columns of 8 bytes, 16 KiB."""
-HOLD_NS = 10_000_000
-"""A subscriber's rows wait at most this long for a fuller batch [ns] (at 1 kHz, 10 rows a
-message; at 100 Hz, one)."""
+HOLD_NS = 5_000_000
+"""Rows wait for a fuller batch at most this long [ns], counted in periods: at 1 kHz five rows
+go in a message, at 200 Hz and slower each row goes at once."""
 ACCEPT_INTERVAL_NS = 20_000_000
 """How often the slack tries an accept [ns]: one system call, EAGAIN when nobody connects."""
 BATCH_HEADER = struct.Struct("=QI")
@@ -52,13 +52,12 @@ SEND_FLAGS = socket.MSG_DONTWAIT | socket.MSG_NOSIGNAL
 class Subscriber:
     """One connected reader and its cursor into the ring."""
 
-    __slots__ = ("conn", "next_row", "sent_ns", "sent", "dropped")
+    __slots__ = ("conn", "next_row", "sent", "dropped")
 
-    def __init__(self, conn: socket.socket, next_row: int, now_ns: int) -> None:
+    def __init__(self, conn: socket.socket, next_row: int) -> None:
         self.conn = conn
         self.next_row = next_row
         """The next ring row to send to it."""
-        self.sent_ns = now_ns
         self.sent = 0
         self.dropped = 0
 
@@ -66,14 +65,19 @@ class Subscriber:
 class Publisher:
     """Listens on ``path`` and sends ``ring``'s rows; :meth:`publish` is one bounded slice.
 
-    ``header`` is the extra content of the first message (period, torque limit, …);
+    ``period_s`` is the control period [s]; ``header`` the extra content of the first message
+    (torque limit, arming, …);
     ``t0_ns`` returns the first cycle's deadline on ``CLOCK_MONOTONIC`` [ns] (``t`` of a row is
     its deadline minus that one), or None before the first cycle.
     """
 
     def __init__(self, path: Path, ring: TelemetryRing, clock: Callable[[], int],
-                 header: dict[str, Any], t0_ns: Callable[[], int | None]) -> None:
+                 period_s: float, header: dict[str, Any],
+                 t0_ns: Callable[[], int | None]) -> None:
         self.path = path
+        self.period_s = period_s
+        self.hold_rows = max(1, min(MAX_BATCH_ROWS // 2, HOLD_NS // max(1, round(period_s * 1e9))))
+        """A subscriber's rows go once this many are pending (:data:`HOLD_NS`)."""
         self.ring = ring
         self.clock = clock
         self.info = header
@@ -108,29 +112,28 @@ class Publisher:
         if t0 is not None:  # the daemon's clock may be offset (HeldClock): to CLOCK_MONOTONIC
             t0 += time.monotonic_ns() - self.clock()
         return json.dumps({"columns": list(self.ring.columns), "pid": os.getpid(),
-                           "t0_monotonic_ns": t0, **self.info}).encode()
+                           "period_s": self.period_s, "t0_monotonic_ns": t0,
+                           **self.info}).encode()
 
     def publish(self, now_ns: int, budget_end_ns: int) -> None:
-        """One slice: maybe an accept, then at most one batch to each subscriber whose rows
-        are due, while the clock is before ``budget_end_ns``."""
+        """One slice: maybe an accept, then at most one batch to each subscriber with
+        :attr:`hold_rows` pending, while the clock is before ``budget_end_ns``."""
         if now_ns - self.last_accept_ns >= ACCEPT_INTERVAL_NS:
             self.last_accept_ns = now_ns
-            self._accept(now_ns)
+            self._accept()
         subs = self.subscribers
         if not subs:
             return
         clock = self.clock
         written = self.ring.written
         for sub in list(subs):
-            pending = written - sub.next_row
-            if pending <= 0 or (pending < MAX_BATCH_ROWS // 2
-                                and now_ns - sub.sent_ns < HOLD_NS):
+            if written - sub.next_row < self.hold_rows:
                 continue
             if clock() >= budget_end_ns:
                 return
-            self._send(sub, written, now_ns)
+            self._send(sub, written)
 
-    def _accept(self, now_ns: int) -> None:
+    def _accept(self) -> None:
         try:
             conn, _ = self.sock.accept()
         except OSError:  # EAGAIN: nobody waiting
@@ -150,15 +153,14 @@ class Publisher:
             conn.close()
             return
         self.accepted += 1
-        self.subscribers.append(Subscriber(conn, self.ring.written, now_ns))
+        self.subscribers.append(Subscriber(conn, self.ring.written))
 
-    def _send(self, sub: Subscriber, written: int, now_ns: int) -> None:
+    def _send(self, sub: Subscriber, written: int) -> None:
         """Send ``sub`` its pending rows, the newest :data:`MAX_BATCH_ROWS` of them."""
         first = max(sub.next_row, written - MAX_BATCH_ROWS)
         skipped = first - sub.next_row
         count = written - first
         sub.next_row = written
-        sub.sent_ns = now_ns
         ring = self.ring
         width, cap = ring.width, ring.capacity
         a = (first % cap) * width

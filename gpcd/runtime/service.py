@@ -337,8 +337,8 @@ def build_service(config: Config, drivers: Drivers, supervisor: Supervisor, cloc
         publisher = None
         if socket_path is not None:
             publisher = Publisher(
-                socket_path.with_name(FEED_FILE), work.ring, clock,
-                {"period_s": period_s, "u_max_nm": config.motor.torque_limit_nm,
+                socket_path.with_name(FEED_FILE), work.ring, clock, period_s,
+                {"u_max_nm": config.motor.torque_limit_nm,
                  "arming": config.safety.arming, "config": config.source},
                 lambda: control.first_deadline_ns)
             requests.publisher = publisher
