@@ -72,7 +72,7 @@ class Collector(threading.Thread):
         try:
             for row, _ in self.sse.rows():
                 self.rows[row["cycle"]] = row
-        except OSError:
+        except (OSError, ValueError, AttributeError):  # closed under it (http.client's None fp)
             pass
 
 
@@ -127,3 +127,14 @@ def test_the_page_plots_the_stream_and_follows_the_daemon(tmp_path: Path) -> Non
         mt.wait_until(lambda: b.find_element("id", "daemon").text == "no daemon", 5,
                       '"no daemon" on the page')
         stream.sse.close()
+
+
+def test_a_missing_browser_fails_under_ci_and_skips_elsewhere(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(mt, "chromium_present", lambda: False)
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match="CI=true"):
+        need_browser()
+    monkeypatch.delenv("CI")
+    with pytest.raises(pytest.skip.Exception, match="chromium"):
+        need_browser()
