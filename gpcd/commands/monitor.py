@@ -7,6 +7,7 @@ It listens on loopback only: from another machine, through an SSH tunnel
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from gpcd.cli import positive_float
@@ -57,6 +58,9 @@ def monitor(args: argparse.Namespace) -> int:
         raise RuntimeFailure(f"the monitor needs {exc.name}: pip install 'gpcd[monitor]'"
                              ) from None
     runtime = target(args).runtime
+    if os.geteuid() == 0:
+        print("gpcd monitor: warning: running as root, which it does not need (a member of the "
+              "daemon's group can read its feed)", file=sys.stderr)
 
     def ready(url: str) -> None:
         print(f"gpcd monitor on {url} (daemon on {runtime})", flush=True)
