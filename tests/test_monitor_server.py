@@ -91,7 +91,8 @@ def test_without_a_daemon_status_says_not_running_and_the_page_is_served(
         tmp_path: Path) -> None:
     async def body(client: TestClient, run: Path) -> None:
         assert await (await client.get("/api/status")).json() == {"state": "not running"}
-        assert (await (await client.get("/api/info")).json())["connected"] is False
+        assert (await (await client.get("/api/info")).json()) == {"connected": False,
+                                                                   "stream_dropped": 0}
         page = await (await client.get("/")).text()
         assert "/static/uPlot.iife.min.js" in page and 'id="v-theta1"' in page
         js = await client.get("/static/uPlot.iife.min.js")
@@ -194,3 +195,17 @@ def test_bad_flags_are_one_line_errors(cli: Any, argv: list[str], message: str) 
     assert r.status == 2, r
     assert r.err.count("\n") == 1 and r.err.startswith("gpcd monitor: error: ")
     assert message in r.err
+
+
+def test_a_slow_stream_client_loses_its_oldest_rows_not_the_others(tmp_path: Path) -> None:
+    from gpcd.tools.monitor.server import CLIENT_QUEUE, Hub
+
+    async def main() -> None:
+        hub = Hub(tmp_path, 50.0)
+        slow: asyncio.Queue[dict[str, Any]] = asyncio.Queue(CLIENT_QUEUE)
+        hub.clients.add(slow)
+        hub.publish([{"cycle": n} for n in range(CLIENT_QUEUE + 10)])
+        assert hub.dropped == 10 and slow.qsize() == CLIENT_QUEUE
+        assert slow.get_nowait() == {"cycle": 10}  # the newest kept
+
+    asyncio.run(main())

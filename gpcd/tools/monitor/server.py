@@ -8,7 +8,7 @@ HTTP contract (read-only; any method but GET and HEAD is 405):
     the JSON of ``gpcd status --json``: the daemon's answer, or ``{"state": "not running"}``.
 ``/api/info``
     the feed's header while connected (columns, period, torque limit, arming, the clock of
-    ``t``) and ``connected``.
+    ``t``), ``connected``, and ``stream_dropped``: rows a slow SSE client did not get.
 ``/api/stream``
     Server-Sent Events, one JSON object per event, keyed by the telemetry CSV's column names,
     at most ``rate`` rows/s (:func:`gpcd.tools.monitor.feed.stride`).
@@ -55,6 +55,7 @@ class Hub:
         self.header: dict[str, Any] | None = None
         self.clients: set[asyncio.Queue[Row]] = set()
         self.dropped = 0
+        """Rows dropped from a full client queue (a slow SSE client)."""
         self.feed = Feed(runtime_dir / FEED_FILE, rate, self.publish, self.connected)
 
     def connected(self, header: dict[str, Any] | None) -> None:
@@ -116,7 +117,8 @@ def make_app(runtime_dir: Path, rate: float) -> web.Application:
 
     async def info(req: web.Request) -> web.Response:
         header = hub.header
-        return web.json_response({"connected": header is not None, **(header or {})})
+        return web.json_response({"connected": header is not None,
+                                  "stream_dropped": hub.dropped, **(header or {})})
 
     async def stream(req: web.Request) -> web.StreamResponse:
         resp = web.StreamResponse(headers={"Content-Type": "text/event-stream",
