@@ -139,9 +139,11 @@ def test_status_is_the_daemons_answer_and_the_stream_its_rows_decimated(
         cycles = [r["cycle"] for r in rows]
         assert all(c % 20 == 0 for c in cycles)  # 1 kHz at 50 rows/s: every 20th cycle
         assert cycles == list(range(cycles[0], cycles[0] + 20 * len(cycles), 20))
+        columns = daemon.ring.columns
         for r in rows:
             ring_row = daemon.ring.row(r["cycle"])
-            assert r["theta1"] == ring_row[2] and r["theta1_true"] == ring_row[13]
+            assert r["theta1"] == ring_row[columns.index("theta1")]
+            assert r["theta1_true"] == ring_row[columns.index("theta1_true")]
             assert r["state"] == "idle"
 
     run_with_client(tmp_path, body)
