@@ -74,5 +74,12 @@ class SimMotor(MotorOutput):
         self.rig.command(torque_nm)
         self.writes += 1
 
+    def zero(self) -> None:
+        """Zero torque without letting go of a held body: the zero the drivers' open writes
+        comes before the loop (:class:`sim.rig.SimRig`); only a command releases it."""
+        self.rig.sync()
+        self.rig.command(0.0, release=False)
+        self.writes += 1
+
     def counters(self) -> dict[str, int]:
         return {"writes": self.writes}

@@ -8,6 +8,14 @@ so the loop's real timing acts on the simulated pendulum.
 On the way to the clock's time the plant stops at every event — a sensor's sampling instant, a
 disturbance starting or ending — so sensors sample at their own rates in plant time, whatever the
 poll intervals, and a push begins exactly when it should.
+
+The body is held at its start (``sim.initial_tilt_deg``, at rest) until the first torque command
+(the zero a driver's open writes does not count), as an operator holds a rig's body until the
+loop runs: the sensors sample it held, and the
+disturbances are timed from that release. In ``gpcd simulate`` the first command comes at t = 0,
+so nothing is held; in the daemon it comes at the loop's first cycle, after the drivers opened
+and the law was built — time in which a released body would already fall (at 14°, 0.22 rad/s
+by the first cycle, measured before this hold).
 """
 
 from __future__ import annotations
@@ -50,9 +58,11 @@ class SimRig:
         self.start_ns = clock()
         self.synced_ns = self.start_ns
         self.command_nm = 0.0
+        self.released_ns: int | None = None
+        """When the first command released the body [ns]; None while it is held."""
         self.schedule = schedule(sim.disturbances)
         self.event_index = 0
-        self.next_disturbance_ns = self._disturbance_time(0)
+        self.next_disturbance_ns = NEVER_NS
         self.inclinometer: InclinometerSim | None = None
         self.encoder: EncoderSim | None = None
         self.drive: DriveSim | None = None
@@ -80,7 +90,9 @@ class SimRig:
 
     def _disturbance_time(self, index: int) -> int:
         times = self.schedule.times_ns
-        return self.start_ns + times[index] if index < len(times) else NEVER_NS
+        released = self.released_ns
+        return released + times[index] if released is not None and index < len(times) \
+            else NEVER_NS
 
     def _next_event(self) -> int:
         t = self.next_disturbance_ns
@@ -115,19 +127,27 @@ class SimRig:
         now = self.clock()
         if now > self.synced_ns:
             plant = self.plant
+            held = self.released_ns is None  # the body stays at its start: nothing to integrate
             while self.next_event_ns <= now:
                 t = self.next_event_ns
                 if t > self.synced_ns:
-                    plant.advance((t - self.synced_ns) * 1e-9)
+                    if not held:
+                        plant.advance((t - self.synced_ns) * 1e-9)
                     self.synced_ns = t
                 self._on_event(t)
             if now > self.synced_ns:
-                plant.advance((now - self.synced_ns) * 1e-9)
+                if not held:
+                    plant.advance((now - self.synced_ns) * 1e-9)
                 self.synced_ns = now
         return now
 
-    def command(self, torque_nm: float) -> None:
-        """Hold ``torque_nm`` [N m] on the wheel from now on, as the drive delivers it."""
+    def command(self, torque_nm: float, release: bool = True) -> None:
+        """Hold ``torque_nm`` [N m] on the wheel from now on, as the drive delivers it; the
+        first command with ``release`` lets go of the body (call :meth:`sync` first)."""
+        if release and self.released_ns is None:
+            self.released_ns = self.synced_ns
+            self.next_disturbance_ns = self._disturbance_time(0)
+            self.next_event_ns = self._next_event()
         self.command_nm = torque_nm
         drive = self.drive
         if drive is None:

@@ -87,3 +87,30 @@ def test_counters_and_a_fresh_stamp_per_poll() -> None:
     assert d.motor.counters() == {"writes": 3}
     s = d.inclinometer.poll()
     assert s is not None and s.stamp_ns == 3 * MS
+
+
+def test_the_body_is_held_at_its_start_until_the_first_command() -> None:
+    """Drivers opened 50 ms before the loop's first cycle (the daemon builds the law meanwhile):
+    the body is still at its start tilt, at rest, when the first cycle reads it; released by the
+    first command, it falls from there, and a push is timed from that release."""
+    config = ideal("  initial_tilt_deg: 14\n  disturbances:\n"
+                   "    - {kind: impulse, start_s: 0.02, duration_s: 0.01, torque_nm: 5}\n")
+    clock = VirtualClock()
+    d = build_all(DriverContext.from_config(config, clock))
+    truth = d.inclinometer.truth  # type: ignore[attr-defined]
+    d.motor.zero()  # what the drivers' open writes: not a command, the body stays held
+    clock.advance(50 * MS)
+    body = d.inclinometer.poll()
+    assert body is not None and body.value == math.radians(14.0) and truth.theta1_dot == 0.0
+    d.motor.write(0.0)  # the first command: released at 50 ms
+    ref = Plant(config.plant, torque_limit_nm=2.5)
+    ref.set_state(theta1=math.radians(14.0))
+    clock.advance(20 * MS)
+    ref.advance(0.020)
+    d.inclinometer.poll()
+    assert truth.theta1 == pytest.approx(ref.theta1, rel=1e-12)  # no push yet: it starts now
+    assert truth.theta1_dot == pytest.approx(ref.theta1_dot, rel=1e-12)
+    clock.advance(10 * MS)
+    ref.advance(0.010)
+    d.inclinometer.poll()
+    assert truth.theta1_dot > ref.theta1_dot + 0.5  # 5 N m for 10 ms: ~1 rad/s more
