@@ -159,3 +159,14 @@ def test_the_paused_clock_stands_still_while_paused() -> None:
     assert clock() - t1 < 5_000_000
     clock.resume()
     assert clock() - t1 < 5_000_000
+
+
+def test_cgpc_is_timed_with_its_bound_active_and_recovers() -> None:
+    """cgpc from 16.5° at 1 N m (its edge is 17.06°, gpc's 15.22°): the timed cycles run the
+    QP, and the body, held until the loop's first command, is recovered in every run."""
+    config = parse("controller: {kind: cgpc, horizon: 100}\nmotor: {voltage_limit: 4}\n"
+                   "sim: {initial_tilt_deg: 16.5, duration_s: 0.4}\n", "t")
+    r = bench.run(config, 0.01, 1.0)
+    assert r["sim"]["faults"] == []  # a fall from there faults within 0.3 s
+    assert r["sim"]["qp_solves"] >= 10 and r["sim"]["qp_fallbacks"] == 0
+    assert "qp_solves" not in bench.run(parse("sim: {duration_s: 0.4}\n", "t"), 0.01, 0.5)["sim"]

@@ -106,6 +106,9 @@ class _SimRun:
         self.start_ns = 0
         self.restarts = 0
         self.faults: list[str] = []
+        self.qp_solves = 0
+        """cgpc: the timed cycles whose QP ran (a bound active), over every run."""
+        self.qp_fallbacks = 0
 
     def current(self) -> DaemonService:
         """The service to run the next block on: a new run when the last one is over."""
@@ -127,6 +130,10 @@ class _SimRun:
         if self.service is not None:
             if self.supervisor.state == FAULT and self.supervisor.fault_reason is not None:
                 self.faults.append(self.supervisor.fault_reason)
+            law = self.service.control.work.step.law
+            if law is not None:
+                self.qp_solves += law.solves
+                self.qp_fallbacks += law.fallbacks
             self.service.close()
             self.service = None
 
@@ -331,7 +338,9 @@ def run(config: Config, period_s: float, duration_s: float,
         "step_us": time_step(cfg),
         "sim": {"initial_tilt_deg": cfg.sim.initial_tilt_deg,
                 "disturbances": len(cfg.sim.disturbances), "duration_s": cfg.sim.duration_s,
-                "restarts": sim_run.restarts, "faults": sim_run.faults},
+                "restarts": sim_run.restarts, "faults": sim_run.faults,
+                **({"qp_solves": sim_run.qp_solves, "qp_fallbacks": sim_run.qp_fallbacks}
+                   if cfg.controller.kind == "cgpc" else {})},
         "realtime": {"applied": list(report.applied), "warnings": list(report.warnings)},
     }
 
