@@ -7,6 +7,8 @@ controller:
   kind: cgpc
   period_s: 0.01
   horizon: 100        # N
+  control_horizon: 10 # Nu: the moves; at Nu = N = 100 a solve near the wheel bound takes up to
+                      # ~400 iterations (~10 ms), at Nu = 10 under 0.1 ms (README)
   lambda: 40
   terminal_weight: [1, 1, 1]
   constraints:

@@ -8,8 +8,9 @@ warm-started from the last cycle's working set, which DAQP keeps with its factor
 that set by one step costs more than it saves: handed a working set, DAQP refactorises it; in a
 development run from 16.7° at 1 N m, N = 100, the same iterations, a step p50 of 129 µs against
 54 µs.) A cold
-solve starts from the empty set. A solve that fails or hits ``max_iterations`` applies the clamped
-unconstrained law that cycle and is counted in :attr:`ConstrainedLaw.fallbacks`.
+solve starts from the empty set. A solve that fails, hits ``max_iterations`` or, in real time, its
+time limit applies the clamped unconstrained law that cycle and is counted in
+:attr:`ConstrainedLaw.fallbacks`.
 
 DAQP's Python binding allocates per solve: the solution and multiplier arrays and an info dict
 (tests/bench/cgpc_solve.py measures it); nothing else here allocates per call.
@@ -21,6 +22,9 @@ import numpy as np
 
 from gpcd.cgpc import CondensedQp
 
+CUT_SHORT = (-4, -7)
+"""DAQP's exit flags of a solve stopped by its iteration limit and by its time limit."""
+
 
 class ConstrainedLaw:
     """Δu(k) of the constrained criterion for x_e(k) = [θ1, θ̇1, θ̇2, u(k−1)]."""
@@ -28,7 +32,9 @@ class ConstrainedLaw:
     __slots__ = ("qp", "model", "k0", "k1", "k2", "k3", "scale0", "x", "off", "bu", "bl",
                  "sense", "violated", "zero", "warm", "fallbacks", "solves", "iterations", "z")
 
-    def __init__(self, qp: CondensedQp, max_iterations: int) -> None:
+    def __init__(self, qp: CondensedQp, max_iterations: int, time_limit_s: float = 0.0) -> None:
+        """``time_limit_s`` [s]: DAQP's own bound on a solve's time (0: none); a solve cut by it
+        or by ``max_iterations`` is a fallback."""
         import daqp  # the cgpc extra: imported only when cgpc is configured
 
         self.qp = qp
@@ -48,7 +54,7 @@ class ConstrainedLaw:
                                    self.sense)
         if flag < 0:
             raise RuntimeError(f"DAQP refused the condensed programme (exit flag {flag})")
-        self.model.settings = {"iter_limit": max_iterations}
+        self.model.settings = {"iter_limit": max_iterations, "time_limit": time_limit_s}
         self.warm = False
         self.fallbacks = 0
         """Cycles that applied the clamped unconstrained law: the solver failed or hit its cap."""
@@ -95,7 +101,9 @@ class ConstrainedLaw:
         self.iterations = info["iterations"]
         if flag <= 0:
             self.fallbacks += 1
-            self.warm = False
+            # cut short, DAQP's working set is still dual feasible: the next cycle goes on from
+            # it (a cold restart would be cut again, and again); after a failure it starts empty
+            self.warm = flag in CUT_SHORT
             self.z = None
             return unconstrained
         self.warm = True

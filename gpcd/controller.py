@@ -107,10 +107,12 @@ class ControllerStep:
         return u
 
 
-def make_step(config: Config, gain: Gain, supervisor: Supervisor) -> ControllerStep:
+def make_step(config: Config, gain: Gain, supervisor: Supervisor, *,
+              realtime: bool = False) -> ControllerStep:
     """The controller step of ``config`` around ``gain``, with the estimator ``estimator.kind``
     designed for the nominal plant at the control period, ``controller.excitation`` when set,
-    and for ``kind: cgpc`` its constrained law (condensed here, once)."""
+    and for ``kind: cgpc`` its constrained law (condensed here, once) — ``realtime`` (the daemon,
+    bench) also bounding each solve's time to ``constraints.max_solve_share`` of the period."""
     c = config.controller
     estimator = make_estimator(config.plant, c.period_s, config.estimator)
     excitation = None if c.excitation is None else Prbs(c.excitation, c.period_s)
@@ -122,6 +124,7 @@ def make_step(config: Config, gain: Gain, supervisor: Supervisor) -> ControllerS
         limits = c.constraints or ConstraintsConfig()
         qp = condense(config.plant, c.period_s, c.horizon, c.lambda_, c.terminal_weight, c.moves,
                       config.motor.torque_limit_nm, limits.wheel_speed_rad_s)
-        law = ConstrainedLaw(qp, limits.max_iterations)
+        time_limit_s = limits.max_solve_share * c.period_s if realtime else 0.0
+        law = ConstrainedLaw(qp, limits.max_iterations, time_limit_s)
     return ControllerStep(gain, config.motor.torque_limit_nm, estimator,
                           Limits.from_config(config.safety), supervisor, excitation, law)

@@ -184,6 +184,31 @@ def test_iteration_cap_falls_back_to_the_clamped_law_and_counts_it() -> None:
     assert step.qp_fallbacks == 1
 
 
+def test_in_real_time_a_solve_is_bounded_in_time_and_a_cut_one_falls_back() -> None:
+    """The daemon's step (``realtime``) gives DAQP max_solve_share × period as its time limit;
+    simulate's does not (its results must not depend on the machine). A solve of ~400
+    iterations near the wheel bound (~10 ms at N = Nu = 100), cut by a limit it cannot meet,
+    applies the clamped gpc command and counts a fallback."""
+    text = ("controller: {kind: cgpc, horizon: 100, constraints: {wheel_speed_rad_s: 400, "
+            "max_solve_share: SHARE}}\nmotor: {voltage_limit: 2.2}\n")
+    cfg = parse(text.replace("SHARE", "0.2"), "<t>")
+    realtime = make_step(cfg, gain_for(cfg), Supervisor(armed=True), realtime=True).law
+    lockstep = make_step(cfg, gain_for(cfg), Supervisor(armed=True)).law
+    assert realtime is not None and lockstep is not None
+    assert realtime.model.settings["time_limit"] == pytest.approx(0.002)
+    assert lockstep.model.settings["time_limit"] == 0.0
+    x = (math.radians(8.6), 0.0, 380.0, 0.55)
+    lockstep.delta_u(*x)
+    assert lockstep.fallbacks == 0 and lockstep.iterations > 100
+    cut = make_step(parse(text.replace("SHARE", "0.01"), "<t>"), gain_for(cfg),
+                    Supervisor(armed=True), realtime=True).law
+    assert cut is not None
+    cut.model.settings = {"iter_limit": 1000, "time_limit": 1e-9}  # no solve meets it
+    du = cut.delta_u(*x)
+    assert cut.fallbacks == 1
+    assert du == pytest.approx(-np.array(gain_for(cfg).K) @ np.array(x), rel=1e-12)
+
+
 def test_simulated_recovery_counts_fallbacks_in_the_telemetry(tmp_path: Path) -> None:
     """The ``qp_fallbacks`` column (last of the base columns) carries the law's counter."""
     assert BASE_COLUMNS[-1] == "qp_fallbacks"
@@ -232,6 +257,8 @@ def test_cgpc_equals_gpc_on_a_run_with_no_active_bound() -> None:
      "controller.constraints.max_iterations", ">= 1"),
     ("controller: {kind: cgpc, constraints: {max_iterations: 20000}}\n",
      "controller.constraints.max_iterations", "<= 10000"),
+    ("controller: {kind: cgpc, constraints: {max_solve_share: 1.5}}\n",
+     "controller.constraints.max_solve_share", "<= 0.9"),
     ("controller: {kind: cgpc, constraints: {wheel_speed: 400}}\n",
      "controller.constraints.wheel_speed", "unknown key"),
 ])
@@ -243,10 +270,10 @@ def test_config_errors_are_one_line_naming_the_key(text: str, key: str, reason: 
 
 
 def test_packaged_cgpc_config() -> None:
-    """config/cgpc.yaml: kind cgpc, N = 100, λ = 40, the 1500 rad/s wheel fault still armed."""
+    """config/cgpc.yaml: kind cgpc, N = 100, Nu = 10, λ = 40, the 1500 rad/s wheel fault armed."""
     cfg = parse((Path(__file__).parents[1] / "config" / "cgpc.yaml").read_text(), "cgpc.yaml")
     c = cfg.controller
-    assert (c.kind, c.horizon, c.moves, c.lambda_) == ("cgpc", 100, 100, 40.0)
+    assert (c.kind, c.horizon, c.moves, c.lambda_) == ("cgpc", 100, 10, 40.0)
     assert cfg.safety.max_wheel_speed_rad_s == 1500.0
 
 

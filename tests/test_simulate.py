@@ -17,7 +17,7 @@ import pytest
 
 from gpcd.config import parse
 from gpcd.configreader import ConfigError
-from gpcd.tools.simulate import SimRun, run
+from gpcd.tools.simulate import SimRun, run, settled_torque_nm
 
 Cli = Callable[[list[Any]], Any]
 """The ``cli`` fixture of conftest.py: runs gpcd in-process, returns (status, out, err)."""
@@ -213,6 +213,17 @@ def test_a_limit_cycle_is_not_stable() -> None:
     assert s.torque_ripple_nm == pytest.approx(np.ptp(c["u"][last]))
     assert s.torque_ripple_nm == pytest.approx(5.0)  # ±2.5 N m, the limit
     assert s.stable is False
+
+
+def test_the_realistic_allowance_never_exceeds_half_a_rail_to_rail_swing() -> None:
+    """With realistic sensors the rest-chatter allowance (0.35 N m) is absolute: at 0.15 N m it
+    alone would accept more than the full swing (0.30 N m); capped at the limit, it cannot."""
+    small = parse("motor: {torque_per_volt: 0.015, voltage_limit: 10}\n"
+                  "sim: {sensors: realistic}\n", "<t>")
+    assert settled_torque_nm(small) == pytest.approx(0.15)
+    large = parse("sim: {sensors: realistic}\n", "<t>")
+    limit = min(2.5, large.sim.sensor_model.drive.torque_limit_nm)
+    assert settled_torque_nm(large) == pytest.approx(0.1 * limit + 0.35)
 
 
 def test_a_slow_genuine_recovery_is_stable() -> None:

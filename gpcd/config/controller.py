@@ -39,10 +39,15 @@ class ConstraintsConfig:
     """``controller.constraints`` of ``kind: cgpc`` (:mod:`gpcd.cgpc`): the torque limit is always
     a hard bound on every predicted u(k+j); ``wheel_speed_rad_s`` [rad/s], when set, a soft bound on
     every predicted |θ̇2(k+j)|; ``max_iterations`` caps the QP solver's iterations per cycle (past
-    it, that cycle applies the clamped unconstrained law, counted as a fallback)."""
+    it, that cycle applies the clamped unconstrained law, counted as a fallback), and in real time
+    (the daemon, ``gpcd bench``) ``max_solve_share`` × ``controller.period_s`` caps its time the
+    same way (an iteration costs ~15–25 µs at N = Nu = 100, so 1000 of them outlast a 10 ms
+    period). ``gpcd simulate`` and sweeps apply the iteration cap only: their results do not depend
+    on the machine's speed."""
 
     wheel_speed_rad_s: float | None = None
     max_iterations: int = 1000
+    max_solve_share: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -93,6 +98,7 @@ def _constraints(s: Section) -> ConstraintsConfig:
         wheel_speed_rad_s=s.optional_number("wheel_speed_rad_s", above=0.0, maxval=1e5),
         max_iterations=s.integer("max_iterations", d.max_iterations, minval=1,
                                  maxval=MAX_QP_ITERATIONS),
+        max_solve_share=s.number("max_solve_share", d.max_solve_share, minval=0.01, maxval=0.9),
     )
     s.finish()
     return value

@@ -68,12 +68,13 @@ class Cycle:
 
 
 def wire(config: Config, drivers: Drivers, gain: Gain, supervisor: Supervisor, *,
-         ring_rows: int, now_ns: int) -> Cycle:
+         ring_rows: int, now_ns: int, realtime: bool = False) -> Cycle:
     """The one wiring of simulate, the daemon and bench: ``config``'s controller step around
     ``gain`` (:func:`gpcd.controller.make_step`), reset at ``now_ns`` [ns], working on
     ``drivers`` into a telemetry ring of ``ring_rows`` rows, with the true-state columns only
-    when the plant provides them."""
-    step = make_step(config, gain, supervisor)
+    when the plant provides them; ``realtime`` for the loops on the monotonic clock (the
+    daemon, bench: :func:`gpcd.controller.make_step`)."""
+    step = make_step(config, gain, supervisor, realtime=realtime)
     step.reset(now_ns)
     ring = TelemetryRing(ring_rows, with_truth=drivers.inclinometer.truth is not None)
     return Cycle(drivers, step, config.motor.torque_per_volt, ring)

@@ -319,7 +319,7 @@ def build_service(config: Config, drivers: Drivers, supervisor: Supervisor, cloc
     log = log if log is not None else logs.get()
     stats = stats if stats is not None else LoopStats(round(period_s * 1e9))
     work = wire(config, drivers, gain, supervisor,
-                ring_rows=max(64, round(RING_SECONDS / period_s)), now_ns=clock())
+                ring_rows=max(64, round(RING_SECONDS / period_s)), now_ns=clock(), realtime=True)
     control = ControlCycle(work, clock, stop if stop is not None else StopRequest(),
                            config.safety, period_s)
     changes = ChangeLog(supervisor, drivers, state_dir, log)

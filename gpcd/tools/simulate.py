@@ -243,11 +243,13 @@ class _Summary:
 def settled_torque_nm(config: Config) -> float:
     """The largest peak-to-peak [N m] of u over the last second that a stable run may show:
     :data:`SETTLED_TORQUE_SHARE` of the torque limit, plus :data:`REST_CHATTER_NM` with
-    realistic sensors (their quantised, noisy samples make u chatter at rest)."""
+    realistic sensors (their quantised, noisy samples make u chatter at rest) — never more than
+    the limit itself, half a swing from rail to rail, so a small motor's limit cycle is refused
+    too (at 0.15 N m the allowance alone would exceed the full swing, 0.30)."""
     limit = config.motor.torque_limit_nm
     if config.sim.sensors == "realistic":
         limit = min(limit, config.sim.sensor_model.drive.torque_limit_nm)
-        return SETTLED_TORQUE_SHARE * limit + REST_CHATTER_NM
+        return min(SETTLED_TORQUE_SHARE * limit + REST_CHATTER_NM, limit)
     return SETTLED_TORQUE_SHARE * limit
 
 

@@ -20,7 +20,7 @@ import os
 import sys
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -37,16 +37,19 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @dataclass(frozen=True)
 class Law:
-    """A control law of the table: its name and its config file (relative to the checkout)."""
+    """A control law of the table: its name, its config file (relative to the checkout) and an
+    overlay on it (a nested mapping merged over the file)."""
 
     name: str
     config: str
+    overlay: dict[str, Any] = field(default_factory=dict)
 
 
 LAWS: tuple[Law, ...] = (
     Law("gpc", "config/sim.yaml"),
     Law("lqr", "config/lqr.yaml"),
     Law("cgpc", "config/cgpc.yaml"),
+    Law("cgpc Nu = N", "config/cgpc.yaml", {"controller": {"control_horizon": 100}}),
 )
 """The laws compared, in the table's order."""
 
@@ -101,7 +104,7 @@ def merged(base: dict[str, Any], overlay: dict[str, Any]) -> dict[str, Any]:
 
 def config_text(law: Law, sensors: str, variant: Variant) -> str:
     """The YAML text of ``law``'s config with the sensor kind's and the variant's overlays."""
-    data = yaml.safe_load((ROOT / law.config).read_text("utf-8")) or {}
+    data = merged(yaml.safe_load((ROOT / law.config).read_text("utf-8")) or {}, law.overlay)
     return yaml.safe_dump(merged(merged(data, SENSORS[sensors]), variant.overlay),
                           sort_keys=False)
 
@@ -176,11 +179,15 @@ def main(argv: list[str] | None = None) -> int:
         cells = []
         for iy, bound in enumerate(bounds):
             r = edges[(ic, iy)].result()
-            cells.append({"torque_limit_nm": TORQUE_LIMITS_NM[iy], "edge_deg": r.edge,
-                          "lo_deg": r.lo, "hi_deg": r.hi, "evaluations": r.evaluations,
-                          "bracket": r.bracket, "fault_beyond": r.hi_fault,
-                          "percent_of_bound": None if r.edge is None else
-                          100.0 * r.edge / bound})
+            # recovered: the largest tilt simulated stable (the bisection's lo), not the
+            # midpoint of its last bracket, which was never run
+            recovered = None if r.edge is None else r.lo
+            cells.append({"torque_limit_nm": TORQUE_LIMITS_NM[iy], "recovered_deg": recovered,
+                          "edge_deg": r.edge, "lo_deg": r.lo, "hi_deg": r.hi,
+                          "evaluations": r.evaluations, "bracket": r.bracket,
+                          "fault_beyond": r.hi_fault,
+                          "percent_of_bound": None if recovered is None else
+                          100.0 * recovered / bound})
         rows.append({"law": law.name, "sensors": sensors, "variant": variant.name,
                      "cells": cells})
     rest = [{"law": law.name, "sensors": sensors,
@@ -203,17 +210,18 @@ def table(rows: list[dict[str, Any]], rest: list[dict[str, Any]], bounds: list[f
           args: argparse.Namespace) -> str:
     """The two markdown tables."""
     head = " | ".join(f"{tau:g} N·m (bound {b:.2f}°)" for tau, b in zip(TORQUE_LIMITS_NM, bounds))
-    lines = [f"Largest initial tilt recovered from rest (bisected to {args.tol:g}°, "
-             f"{args.duration:g} s runs; % of the static bound asin(τ_max / m̄l g)):", "",
+    lines = [f"Largest initial tilt recovered from rest (the largest run stable, the edge within "
+             f"{args.tol:g}° above it; {args.duration:g} s runs; % of the static bound "
+             f"asin(τ_max / m̄l g)):", "",
              f"| law | sensors | variant | {head} |",
              "|---|---|---|" + "---|" * len(bounds)]
     for row in rows:
         cells = []
         for c in row["cells"]:
-            if c["edge_deg"] is None:
+            if c["recovered_deg"] is None:
                 cells.append(f"none ({c['bracket']})")
             else:
-                cells.append(f"{c['edge_deg']:.2f}° ({c['percent_of_bound']:.1f} %)")
+                cells.append(f"{c['recovered_deg']:.2f}° ({c['percent_of_bound']:.1f} %)")
         lines.append(f"| {row['law']} | {row['sensors']} | {row['variant']} | "
                      + " | ".join(cells) + " |")
     lines += ["", "Chatter at rest: RMS u [N·m] over a rest run (upright, after 1 s):", "",
