@@ -3,10 +3,6 @@ chatter at rest; the edges themselves are gpcd.tools.edge's (tests/test_sweep.py
 
 from __future__ import annotations
 
-from pathlib import Path
-
-import pytest
-
 from gpcd.config import parse
 from sim.figures import recovery_table as rt
 

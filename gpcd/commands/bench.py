@@ -106,7 +106,8 @@ def main(args: argparse.Namespace) -> int:
               f"sim.duration_s = {sim['duration_s']:g} s or a fault){faults}")
         if "qp_solves" in sim:
             print(f"cgpc: the QP ran in {sim['qp_solves']} of the {result['daemon']['cycles']} "
-                  f"timed cycles (a bound active), {sim['qp_fallbacks']} fell back to the clamped gpc law")
+                  f"timed cycles (a bound active), {sim['qp_fallbacks']} fell back to the "
+                  "clamped gpc law")
         for warning in result["realtime"]["warnings"]:
             print(f"warning: {warning}")
         if v["holds_rate"]:
