@@ -7,16 +7,15 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import os
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
+import monitortools as mt
 import pytest
 
-pytest.importorskip("aiohttp")
-import monitortools as mt  # noqa: E402
+mt.need_modules("aiohttp")
 
 COLOURS = {"theta1": [(31, 119, 180), (255, 127, 14)], "theta1_dot": [(31, 119, 180)],
            "theta2_dot": [(44, 160, 44)], "u": [(214, 39, 40)], "state": [(148, 103, 189)],
@@ -54,10 +53,7 @@ def need_browser() -> None:
         missing.append("chromium and chromium-driver (apt-get install chromium chromium-driver)")
     if importlib.util.find_spec("selenium") is None:
         missing.append("selenium (pip install -e '.[test]')")
-    if missing:
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"CI=true and the browser test cannot run: missing {', '.join(missing)}")
-        pytest.skip(f"missing {', '.join(missing)}")
+    mt.need(missing, "the browser test")
 
 
 class Collector(threading.Thread):
@@ -138,3 +134,14 @@ def test_a_missing_browser_fails_under_ci_and_skips_elsewhere(
     monkeypatch.delenv("CI")
     with pytest.raises(pytest.skip.Exception, match="chromium"):
         need_browser()
+
+
+def test_a_missing_module_fails_the_monitor_tests_under_ci_and_skips_them_elsewhere(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match="CI=true.*gpcd_no_such_module"):
+        mt.need_modules("gpcd_no_such_module")
+    monkeypatch.delenv("CI")
+    with pytest.raises(pytest.skip.Exception, match="gpcd_no_such_module"):
+        mt.need_modules("gpcd_no_such_module")
+    mt.need_modules("aiohttp")  # present: neither

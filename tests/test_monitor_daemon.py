@@ -7,10 +7,11 @@ import math
 import time
 from pathlib import Path
 
-import pytest
+import monitortools as mt
 
-pytest.importorskip("aiohttp")
-import monitortools as mt  # noqa: E402
+from gpcd.runtime.telemetry import INT_COLUMNS
+
+mt.need_modules("aiohttp")
 
 
 def test_stream_rows_are_the_csv_rows_of_the_same_cycles(tmp_path: Path) -> None:
@@ -26,8 +27,10 @@ def test_stream_rows_are_the_csv_rows_of_the_same_cycles(tmp_path: Path) -> None
         line = csv[row["cycle"]]
         assert list(row) == list(line)  # the CSV's columns, in its order
         for name, value in row.items():
-            if isinstance(value, str) or name in ("cycle", "bad_bytes"):
-                assert str(value) == line[name], (name, row["cycle"])
+            if name in INT_COLUMNS:  # counters exactly, as integers (JSON 3, not 3.0)
+                assert type(value) is int and str(value) == line[name], (name, row["cycle"])
+            elif isinstance(value, str):
+                assert value == line[name], (name, row["cycle"])
             else:
                 assert math.isclose(value, float(line[name]), rel_tol=1e-8, abs_tol=1e-300), (
                     name, row["cycle"])

@@ -5,13 +5,15 @@ from __future__ import annotations
 
 import asyncio
 import json
+import socket
 from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
+import monitortools as mt
 import pytest
 
-pytest.importorskip("aiohttp")
+mt.need_modules("aiohttp")
 from aiohttp.test_utils import TestClient, TestServer  # noqa: E402
 
 from gpcd.runtime import publish  # noqa: E402
@@ -211,3 +213,55 @@ def test_a_slow_stream_client_loses_its_oldest_rows_not_the_others(tmp_path: Pat
         assert slow.get_nowait() == {"cycle": 10}  # the newest kept
 
     asyncio.run(main())
+
+
+def test_a_malformed_message_costs_its_connection_not_the_feed(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A fake monitor.sock: a short batch (struct.error), then a header whose columns are not a
+    list (TypeError), then a good header and batch. The feed logs each once and reconnects."""
+    from array import array
+
+    from gpcd.tools.monitor.feed import Feed, Row
+
+    columns = ["cycle", "t", "theta1"]
+    good = json.dumps({"columns": columns, "period_s": 0.01}).encode()
+    batch = publish.BATCH_HEADER.pack(0, 2) + array("d", [0, 0.0, 0.1, 1, 0.01, 0.2]).tobytes()
+    sessions = [[good, b"\x01\x02\x03"], [json.dumps({"columns": 5, "period_s": 0.01}).encode()],
+                [good, batch]]
+
+    async def main() -> list[Row]:
+        loop = asyncio.get_running_loop()
+        server = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        server.bind(str(tmp_path / publish.SOCKET_FILE))
+        server.listen(1)
+        server.setblocking(False)
+        got: list[Row] = []
+        feed = Feed(tmp_path / publish.SOCKET_FILE, 1000.0, got.extend, lambda h: None)
+        task = asyncio.create_task(feed.run())
+        kept = []
+        try:
+            for messages in sessions:
+                conn, _ = await loop.sock_accept(server)
+                for m in messages:
+                    await loop.sock_sendall(conn, m)
+                kept.append(conn)
+            for _ in range(200):
+                if got:
+                    break
+                await asyncio.sleep(0.01)
+            assert not task.done()
+        finally:
+            task.cancel()
+            await asyncio.gather(task, return_exceptions=True)
+            for conn in kept:
+                conn.close()
+            server.close()
+        assert feed.connections == 2  # the two good headers
+        return got
+
+    rows = asyncio.run(asyncio.wait_for(main(), 10))
+    assert rows == [{"cycle": 0, "t": 0.0, "theta1": 0.1}, {"cycle": 1, "t": 0.01, "theta1": 0.2}]
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 2, lines
+    assert "error: unpack_from requires" in lines[0] and "TypeError" in lines[1], lines
+    assert all(line.startswith("gpcd monitor: dropped the feed's connection") for line in lines)

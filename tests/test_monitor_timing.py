@@ -6,10 +6,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
+import monitortools as mt
 
-pytest.importorskip("aiohttp")
-import monitortools as mt  # noqa: E402
+mt.need_modules("aiohttp")
 
 from gpcd.config import from_mapping  # noqa: E402
 from gpcd.tools.monitor import jitter  # noqa: E402

@@ -19,8 +19,10 @@ BASE_COLUMNS = ("cycle", "t", "theta1", "theta1_dot", "theta2", "theta2_dot", "u
                 "wake_latency_us", "work_us", "state", "bad_bytes", "excitation", "qp_fallbacks")
 TRUTH_COLUMNS = ("theta1_true", "theta1_dot_true", "theta2_dot_true")
 _STATE_COLUMN = BASE_COLUMNS.index("state")
-_INT_COLUMNS = frozenset((BASE_COLUMNS.index("cycle"), BASE_COLUMNS.index("bad_bytes"),
-                          BASE_COLUMNS.index("qp_fallbacks")))
+INT_COLUMNS = frozenset(("cycle", "bad_bytes", "qp_fallbacks"))
+"""The counter columns, written as integers (the CSV here, the live feed's rows in
+:mod:`gpcd.tools.monitor.feed`)."""
+_INT_COLUMNS = frozenset(BASE_COLUMNS.index(name) for name in INT_COLUMNS)
 
 
 class TelemetryRing:

@@ -1,5 +1,6 @@
 """The monitor's side of the daemon's live feed (:mod:`gpcd.runtime.publish`): connect, decode,
-decimate, and hand rows on; reconnect forever, so a daemon restart is a gap, not an end."""
+decimate, and hand rows on; reconnect forever, so a daemon restart is a gap, not an end, and a
+malformed message costs its connection (one stderr line), not the feed."""
 
 from __future__ import annotations
 
@@ -7,11 +8,13 @@ import asyncio
 import json
 import math
 import socket
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from gpcd.runtime.publish import decode_batch
+from gpcd.runtime.telemetry import INT_COLUMNS
 
 RECONNECT_S = 0.05
 """Pause between connection attempts while no daemon serves the feed [s]."""
@@ -20,7 +23,6 @@ MAX_MESSAGE = 1 << 20
 STATE_NAMES = ("disarmed", "idle", "running", "fault", "stopping")
 """The state codes of the ``state`` column (:data:`gpcd.safety.STATE_NAMES`, repeated so the
 monitor does not import the numerics; a test checks they agree)."""
-INT_COLUMNS = frozenset({"cycle", "bad_bytes"})
 
 Row = dict[str, Any]
 
@@ -61,14 +63,27 @@ class Feed:
         self.on_rows = on_rows
         self.on_header = on_header
         self.connections = 0
+        self.last_error: str | None = None
+        """The malformed message last logged (:meth:`_malformed`); None once a batch decodes."""
 
     async def run(self) -> None:
         while True:
             try:
                 await self._session()
-            except (OSError, ValueError, KeyError):  # no daemon, refused, gone, a bad header
+            except OSError:  # no daemon, refused, gone: the usual gap, said by /api/info
                 pass
+            except Exception as exc:  # a malformed message: drop this connection, not the feed
+                self._malformed(exc)
             await asyncio.sleep(RECONNECT_S)
+
+    def _malformed(self, exc: Exception) -> None:
+        """One stderr line per kind of malformed message until a batch decodes again, so a
+        daemon that keeps sending it does not flood the log at each reconnect."""
+        text = f"{type(exc).__name__}: {exc}"
+        if text != self.last_error:
+            self.last_error = text
+            print(f"gpcd monitor: dropped the feed's connection on a malformed message ({text}); "
+                  "reconnecting", file=sys.stderr, flush=True)
 
     async def _session(self) -> None:
         loop = asyncio.get_running_loop()
@@ -92,6 +107,7 @@ class Feed:
                     rows = [to_row(columns, values, i)
                             for i in range(0, len(values) - width + 1, width)
                             if int(values[i + cycle]) % every == 0]
+                    self.last_error = None
                     if rows:
                         self.on_rows(rows)
             finally:
