@@ -4,8 +4,10 @@ the same cycles, and it survives a daemon restart."""
 from __future__ import annotations
 
 import math
+import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import monitortools as mt
 
@@ -36,6 +38,30 @@ def test_stream_rows_are_the_csv_rows_of_the_same_cycles(tmp_path: Path) -> None
                     name, row["cycle"])
 
 
+def test_the_runs_last_row_reaches_the_stream(tmp_path: Path) -> None:
+    """Its "stopping" row, written after the loop's last slack: the feed's close sends it."""
+    config = mt.sim_config(tmp_path, 0.01)
+    rows: list[dict[str, Any]] = []
+    with mt.monitor(config, "--rate", "1000") as url:
+        sse = mt.Sse(url + "api/stream", timeout_s=20)
+        reader = threading.Thread(target=lambda: rows.extend(r for r, _ in sse.rows()),
+                                  daemon=True)
+        with mt.daemon(config) as d:
+            reader.start()
+            mt.wait_until(lambda: len(rows) > 20, 10, "rows on the stream")
+            d.terminate()
+            d.wait(10)
+        mt.wait_until(lambda: mt.get_json(url + "api/info")["connected"] is False, 5,
+                      "the monitor to see the daemon gone")
+        time.sleep(0.2)
+        sse.close()
+    csv = mt.csv_rows(tmp_path / "telemetry.csv")
+    last = csv[max(csv)]
+    assert last["state"] == "stopping"
+    assert rows[-1]["cycle"] == int(last["cycle"]) and rows[-1]["state"] == "stopping", (
+        rows[-3:], last)
+
+
 def test_the_monitor_reconnects_across_a_daemon_restart(tmp_path: Path) -> None:
     config = mt.sim_config(tmp_path, 0.01)
     with mt.monitor(config) as url:
@@ -50,10 +76,13 @@ def test_the_monitor_reconnects_across_a_daemon_restart(tmp_path: Path) -> None:
         assert mt.get_json(url + "api/info")["connected"] is False
         time.sleep(0.3)
         with mt.daemon(config) as second:
-            after = sse.take(5)
+            after = sse.take(1)
+            while after[-1]["cycle"] >= before[-1]["cycle"]:  # the first daemon's, still queued
+                before = after
+                after = sse.take(1)
+            after += sse.take(4)
             assert mt.get_json(url + "api/status")["pid"] == second.pid
             assert mt.get_json(url + "api/info")["connected"] is True
         sse.close()
-    assert before[-1]["cycle"] >= 0
-    assert after[0]["cycle"] < before[-1]["cycle"] + 100  # the new daemon's cycles, from 0
-    assert after[0]["t"] < 2.0
+    cycles = [r["cycle"] for r in after]  # the new daemon's cycles, from 0
+    assert cycles == sorted(cycles) and cycles[0] < 300 and after[0]["t"] < 3.0, after

@@ -55,6 +55,8 @@ def received_rows(sub: socket.socket, width: int) -> list[list[float]]:
             message = sub.recv(1 << 20)
         except BlockingIOError:
             return rows
+        if not message:  # the publisher closed
+            return rows
         first, values = decode_batch(message, width)
         assert values[0] == first  # the row number: the cycle, in these rings
         rows += [list(values[i:i + width]) for i in range(0, len(values), width)]
@@ -82,6 +84,8 @@ def test_a_subscriber_gets_the_header_then_every_row_in_batches(tmp_path: Path) 
     assert pub.status()["subscribers"] == 1 and pub.dropped == 0
     pub.close()
     assert not (tmp_path / publish.SOCKET_FILE).exists()
+    rows += received_rows(sub, ring.width)  # the held two, sent by close
+    assert rows == [ring.row(n) for n in range(52)]
 
 
 def test_a_stalled_subscriber_loses_rows_and_the_csv_none(

@@ -198,6 +198,13 @@ class Publisher:
                 "refused": self.refused, "rows_sent": self.sent, "rows_dropped": self.dropped}
 
     def close(self) -> None:
+        """Send each subscriber what it has pending, held rows too (one non-blocking attempt:
+        the run's last rows, its "stopping" one among them, would otherwise never leave, the
+        loop's last slack returning before it publishes), then close."""
+        written = self.ring.written
+        for sub in list(self.subscribers):
+            if written > sub.next_row:
+                self._send(sub, written)
         for sub in self.subscribers:
             sub.conn.close()
         self.subscribers.clear()
