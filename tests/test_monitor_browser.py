@@ -40,6 +40,18 @@ for (const [id, colours] of Object.entries(arguments[0])) {
 }
 return out;
 """
+DATA = """
+const out = {};
+for (const [id, p] of Object.entries(window.gpcdMonitor.plots)) {
+  const d = p.u.data;
+  const n = d[0].length;
+  out[id] = {columns: p.columns,
+             points: [n >> 1, n - 1].map((i) => [d[0][i], p.columns.map((c, k) => d[k + 1][i])])};
+}
+return out;
+"""
+"""Each plot's series names and, at its middle and last point, t and the series' values."""
+STATES = ["disarmed", "idle", "running", "fault", "stopping"]
 READOUTS = """
 const v = (id) => document.getElementById(id).textContent;
 return {cycle: v("v-cycle"), theta1: v("v-theta1"), u: v("v-u"), state: v("v-state"),
@@ -89,6 +101,16 @@ def test_the_page_plots_the_stream_and_follows_the_daemon(tmp_path: Path) -> Non
         drawn = b.execute_script(PIXELS, COLOURS)
         for plot, (points, pixels) in drawn.items():
             assert points > 50 and pixels > 30, (plot, drawn)
+        plotted = b.execute_script(DATA)
+        assert sorted(plotted) == sorted(COLOURS), plotted
+        for plot, data in plotted.items():  # each plot holds the streamed rows' values
+            for t, values in data["points"]:
+                row = mt.wait_until(lambda t=t: next(
+                    (r for r in list(stream.rows.values()) if r["t"] == t), None), 5,
+                    f"the row of t = {t}")
+                want = [STATES.index(row[c]) if c == "state" else row[c]
+                        for c in data["columns"]]
+                assert values == want, (plot, data["columns"], values, row)
 
         seen = []
         for _ in range(4):  # the readouts are rows of the stream, and move on
