@@ -44,8 +44,13 @@ def test_the_runs_last_row_reaches_the_stream(tmp_path: Path) -> None:
     rows: list[dict[str, Any]] = []
     with mt.monitor(config, "--rate", "1000") as url:
         sse = mt.Sse(url + "api/stream", timeout_s=20)
-        reader = threading.Thread(target=lambda: rows.extend(r for r, _ in sse.rows()),
-                                  daemon=True)
+        def read() -> None:
+            try:
+                rows.extend(r for r, _ in sse.rows())
+            except (OSError, ValueError, AttributeError):  # closed under it (http.client's None fp)
+                pass
+
+        reader = threading.Thread(target=read, daemon=True)
         with mt.daemon(config) as d:
             reader.start()
             mt.wait_until(lambda: len(rows) > 20, 10, "rows on the stream")
