@@ -7,16 +7,15 @@ from __future__ import annotations
 
 import importlib.util
 import math
-import os
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
+import monitortools as mt
 import pytest
 
-pytest.importorskip("aiohttp")
-import monitortools as mt  # noqa: E402
+mt.need_modules("aiohttp")
 
 COLOURS = {"theta1": [(31, 119, 180), (255, 127, 14)], "theta1_dot": [(31, 119, 180)],
            "theta2_dot": [(44, 160, 44)], "u": [(214, 39, 40)], "state": [(148, 103, 189)],
@@ -41,6 +40,18 @@ for (const [id, colours] of Object.entries(arguments[0])) {
 }
 return out;
 """
+DATA = """
+const out = {};
+for (const [id, p] of Object.entries(window.gpcdMonitor.plots)) {
+  const d = p.u.data;
+  const n = d[0].length;
+  out[id] = {columns: p.columns,
+             points: [n >> 1, n - 1].map((i) => [d[0][i], p.columns.map((c, k) => d[k + 1][i])])};
+}
+return out;
+"""
+"""Each plot's series names and, at its middle and last point, t and the series' values."""
+STATES = ["disarmed", "idle", "running", "fault", "stopping"]
 READOUTS = """
 const v = (id) => document.getElementById(id).textContent;
 return {cycle: v("v-cycle"), theta1: v("v-theta1"), u: v("v-u"), state: v("v-state"),
@@ -54,10 +65,7 @@ def need_browser() -> None:
         missing.append("chromium and chromium-driver (apt-get install chromium chromium-driver)")
     if importlib.util.find_spec("selenium") is None:
         missing.append("selenium (pip install -e '.[test]')")
-    if missing:
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"CI=true and the browser test cannot run: missing {', '.join(missing)}")
-        pytest.skip(f"missing {', '.join(missing)}")
+    mt.need(missing, "the browser test")
 
 
 class Collector(threading.Thread):
@@ -93,6 +101,16 @@ def test_the_page_plots_the_stream_and_follows_the_daemon(tmp_path: Path) -> Non
         drawn = b.execute_script(PIXELS, COLOURS)
         for plot, (points, pixels) in drawn.items():
             assert points > 50 and pixels > 30, (plot, drawn)
+        plotted = b.execute_script(DATA)
+        assert sorted(plotted) == sorted(COLOURS), plotted
+        for plot, data in plotted.items():  # each plot holds the streamed rows' values
+            for t, values in data["points"]:
+                row = mt.wait_until(lambda t=t: next(
+                    (r for r in list(stream.rows.values()) if r["t"] == t), None), 5,
+                    f"the row of t = {t}")
+                want = [STATES.index(row[c]) if c == "state" else row[c]
+                        for c in data["columns"]]
+                assert values == want, (plot, data["columns"], values, row)
 
         seen = []
         for _ in range(4):  # the readouts are rows of the stream, and move on
@@ -138,3 +156,14 @@ def test_a_missing_browser_fails_under_ci_and_skips_elsewhere(
     monkeypatch.delenv("CI")
     with pytest.raises(pytest.skip.Exception, match="chromium"):
         need_browser()
+
+
+def test_a_missing_module_fails_the_monitor_tests_under_ci_and_skips_them_elsewhere(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CI", "true")
+    with pytest.raises(pytest.fail.Exception, match="CI=true.*gpcd_no_such_module"):
+        mt.need_modules("gpcd_no_such_module")
+    monkeypatch.delenv("CI")
+    with pytest.raises(pytest.skip.Exception, match="gpcd_no_such_module"):
+        mt.need_modules("gpcd_no_such_module")
+    mt.need_modules("aiohttp")  # present: neither
