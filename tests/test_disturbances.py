@@ -27,8 +27,11 @@ def test_schedule_merges_and_accumulates_events() -> None:
 
 
 def _rig(yaml: str) -> tuple[VirtualClock, object]:
+    """Sim drivers at t = 0, the body released there by a first command of 0 N m (the loop's
+    first cycle: until then the rig holds it, and the disturbances are timed from it)."""
     clock = VirtualClock()
     drivers = build_all(DriverContext.from_config(parse(yaml, "t"), clock))
+    drivers.motor.write(0.0)
     return clock, drivers
 
 
