@@ -98,6 +98,26 @@ class _Pending:
         self.deadline_ns = now_ns + FIRST_BYTE_TIMEOUT_NS
 
 
+def listen_local(path: Path, kind: int, backlog: int) -> socket.socket:
+    """A non-blocking Unix socket of ``kind`` listening at ``path``, mode 0660 from its creation
+    (the umask around the bind: no moment of wider access), its folder made; a socket left
+    there is replaced — the pid file's lock already proved nobody serves it."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.unlink()
+    except FileNotFoundError:
+        pass
+    sock = socket.socket(socket.AF_UNIX, kind | socket.SOCK_CLOEXEC | socket.SOCK_NONBLOCK)
+    old = os.umask(0o117)
+    try:
+        sock.bind(str(path))
+    finally:
+        os.umask(old)
+    os.chmod(path, 0o660)
+    sock.listen(backlog)
+    return sock
+
+
 class ControlServer:
     """Listens on ``path``; :meth:`serve_once` does one bounded slice of work."""
 
@@ -109,20 +129,7 @@ class ControlServer:
         self.complete: deque[_Pending] = deque()
         """Complete requests waiting for their answer, oldest first."""
         self.refused = 0
-        path.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            path.unlink()  # a stale socket: the pid file lock already proved nobody serves it
-        except FileNotFoundError:
-            pass
-        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC)
-        old = os.umask(0o117)
-        try:
-            self.sock.bind(str(path))
-        finally:
-            os.umask(old)
-        os.chmod(path, 0o660)
-        self.sock.listen(BACKLOG)
-        self.sock.setblocking(False)
+        self.sock = listen_local(path, socket.SOCK_STREAM, BACKLOG)
         self.poller = select.epoll()
         self.poller.register(self.sock.fileno(), select.EPOLLIN)
 

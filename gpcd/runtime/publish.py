@@ -30,7 +30,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from gpcd.runtime.control_socket import peer_allowed
+from gpcd.runtime.control_socket import listen_local, peer_allowed
 from gpcd.runtime.telemetry import TelemetryRing
 
 SOCKET_FILE = "monitor.sock"
@@ -90,20 +90,7 @@ class Publisher:
         """Rows a subscriber did not get: its buffer full, or too far behind."""
         self.sent = 0
         self.last_accept_ns = 0
-        path.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            path.unlink()  # a stale socket: the pid file lock proved nobody serves it
-        except FileNotFoundError:
-            pass
-        self.sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET | socket.SOCK_CLOEXEC
-                                  | socket.SOCK_NONBLOCK)
-        old = os.umask(0o117)
-        try:
-            self.sock.bind(str(path))
-        finally:
-            os.umask(old)
-        os.chmod(path, 0o660)
-        self.sock.listen(MAX_SUBSCRIBERS)
+        self.sock = listen_local(path, socket.SOCK_SEQPACKET, MAX_SUBSCRIBERS)
 
     def header(self) -> bytes:
         """The first message to a subscriber: JSON of the columns, ``t0_monotonic_ns`` (``t``'s

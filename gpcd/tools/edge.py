@@ -21,16 +21,15 @@ from typing import Any
 
 from gpcd.config import parse
 from gpcd.tools.sweep import (
-    _PARSED,
     INTEGERS,
     PARAMETERS,
     Axis,
     SweepError,
     _end_workers,
     init_worker,
-    limit_blas_threads,
     parse_axis,
     simulate_point,
+    worker_config,
 )
 
 
@@ -108,12 +107,7 @@ def bisect_row(stable: Callable[[float], tuple[bool, str | None]], spec: EdgeSpe
 def edge_row(text: str, source: str, spec: EdgeSpec, y_name: str, duration_s: float,
              index: int, y: float, caller_pid: int = 0) -> EdgeRow:
     """One row in a worker (the parsed config kept per process, as the grid's chunks)."""
-    if os.getpid() != caller_pid:
-        limit_blas_threads()
-    key = (text, source)
-    base = _PARSED.get(key)
-    if base is None:
-        base = _PARSED[key] = parse(text, source)
+    base = worker_config(text, source, caller_pid)
 
     def stable(value: float) -> tuple[bool, str | None]:
         p = simulate_point(base, spec.name, y_name, duration_s, index, value, y)

@@ -240,13 +240,20 @@ def run_chunk(text: str, source: str, x_name: str, y_name: str, duration_s: floa
     In a process other than the caller's (a pool's or a Dask worker's) BLAS is limited to one
     thread first; in the caller's own process (a thread executor) its settings are left alone.
     """
+    base = worker_config(text, source, caller_pid)
+    return [simulate_point(base, x_name, y_name, duration_s, i, x, y) for i, x, y in items]
+
+
+def worker_config(text: str, source: str, caller_pid: int) -> Config:
+    """In a worker: the config of ``text``, parsed once per process; BLAS limited to one thread
+    in a process other than the caller's."""
     if os.getpid() != caller_pid:
         limit_blas_threads()
     key = (text, source)
     base = _PARSED.get(key)
     if base is None:
         base = _PARSED[key] = parse(text, source)
-    return [simulate_point(base, x_name, y_name, duration_s, i, x, y) for i, x, y in items]
+    return base
 
 
 @dataclass
