@@ -47,6 +47,18 @@ def publisher(tmp_path: Path, ring: TelemetryRing, clock: VirtualClock) -> Publi
                      lambda: 1_000)
 
 
+def connected(tmp_path: Path, rows: int, with_truth: bool
+              ) -> tuple[VirtualClock, TelemetryRing, Publisher, socket.socket]:
+    """A publisher on a ring of ``rows`` rows and one subscriber past its header."""
+    clock = VirtualClock(10_000_000_000)
+    ring = TelemetryRing(rows, with_truth=with_truth)
+    pub = publisher(tmp_path, ring, clock)
+    sub = subscribe(tmp_path / publish.SOCKET_FILE)
+    pub.publish(clock(), FAR)
+    sub.recv(1 << 16)
+    return clock, ring, pub, sub
+
+
 def received_rows(sub: socket.socket, width: int) -> list[list[float]]:
     rows: list[list[float]] = []
     sub.setblocking(False)
@@ -112,12 +124,7 @@ def test_a_stalled_subscriber_loses_rows_and_the_csv_none(
 
 
 def test_a_subscriber_far_behind_skips_to_the_newest_rows(tmp_path: Path) -> None:
-    clock = VirtualClock(10_000_000_000)
-    ring = TelemetryRing(4096, with_truth=False)
-    pub = publisher(tmp_path, ring, clock)
-    sub = subscribe(tmp_path / publish.SOCKET_FILE)
-    pub.publish(clock(), FAR)
-    sub.recv(1 << 16)
+    clock, ring, pub, sub = connected(tmp_path, 4096, False)
     put(ring, 1000)  # the slack starved for a second, say
     clock.advance(1_000_000_000)
     pub.publish(clock(), FAR)
@@ -147,12 +154,7 @@ def test_subscribers_are_bounded_and_a_gone_one_is_forgotten(tmp_path: Path) -> 
 
 
 def test_no_send_once_the_budget_is_spent(tmp_path: Path) -> None:
-    clock = VirtualClock(10_000_000_000)
-    ring = TelemetryRing(4096, with_truth=False)
-    pub = publisher(tmp_path, ring, clock)
-    sub = subscribe(tmp_path / publish.SOCKET_FILE)
-    pub.publish(clock(), FAR)
-    sub.recv(1 << 16)
+    clock, ring, pub, sub = connected(tmp_path, 4096, False)
     put(ring, 10)
     clock.advance(publish.HOLD_NS)
     pub.publish(clock(), clock())  # the slice's budget ends now
@@ -204,12 +206,7 @@ def test_the_daemons_service_feeds_a_stalled_subscriber_and_loses_no_csv_row(
 
 @pytest.mark.parametrize("with_truth", [False, True])
 def test_a_batch_across_the_rings_end_keeps_its_order(tmp_path: Path, with_truth: bool) -> None:
-    clock = VirtualClock(10_000_000_000)
-    ring = TelemetryRing(100, with_truth=with_truth)
-    pub = publisher(tmp_path, ring, clock)
-    sub = subscribe(tmp_path / publish.SOCKET_FILE)
-    pub.publish(clock(), FAR)
-    sub.recv(1 << 16)
+    clock, ring, pub, sub = connected(tmp_path, 100, with_truth)
     put(ring, 90)
     clock.advance(publish.HOLD_NS)
     pub.publish(clock(), FAR)
