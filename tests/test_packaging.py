@@ -70,6 +70,17 @@ def test_the_configs_are_package_data(wheel: Path) -> None:
         assert z.read("gpcd/configs/sim.yaml") == (ROOT / "config" / "sim.yaml").read_bytes()
 
 
+def test_the_live_views_page_and_vendored_uplot_are_package_data(wheel: Path) -> None:
+    """``gpcd monitor`` serves its page from the package (the rig has no internet): every file
+    of gpcd/tools/monitor/static ships, byte for byte."""
+    static = ROOT / "gpcd" / "tools" / "monitor" / "static"
+    files = sorted(static.iterdir())
+    assert {f.name for f in files} >= {"index.html", "uPlot.iife.min.js", "uPlot.LICENSE"}
+    with zipfile.ZipFile(wheel) as z:
+        for f in files:
+            assert z.read(f"gpcd/tools/monitor/static/{f.name}") == f.read_bytes(), f.name
+
+
 def test_console_script_and_metadata(wheel: Path) -> None:
     entry_points = dist_info(wheel, "entry_points.txt")
     assert "[console_scripts]" in entry_points
