@@ -15,7 +15,9 @@ loop runs: the sensors sample it held, and the
 disturbances are timed from that release. In ``gpcd simulate`` the first command comes at t = 0,
 so nothing is held; in the daemon it comes at the loop's first cycle, after the drivers opened
 and the law was built — time in which a released body would already fall (at 14°, 0.22 rad/s
-by the first cycle, measured before this hold).
+by the first cycle, measured before this hold). The rig does not know the arming: with
+``safety.arming: manual`` the body is let go at the loop's first cycle, disarmed, and falls while
+the daemon waits for ``gpcd arm``, as an unheld rig would.
 """
 
 from __future__ import annotations

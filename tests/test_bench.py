@@ -164,7 +164,10 @@ def test_the_paused_clock_stands_still_while_paused() -> None:
 def test_cgpc_is_timed_with_its_bound_active_and_recovers() -> None:
     """cgpc from 16.5° at 1 N m (its edge is 17.06°, gpc's 15.22°): the timed cycles run the
     QP, and the body, held until the loop's first command, is recovered in every run."""
-    config = parse("controller: {kind: cgpc, horizon: 100}\nmotor: {voltage_limit: 4}\n"
+    # the real-time limit at 0.9 of the period: the cold solve (~0.9 ms, 98 iterations) must not
+    # be cut on a loaded machine, where it has taken 6.8 ms
+    config = parse("controller: {kind: cgpc, horizon: 100, constraints: {max_solve_share: 0.9}}\n"
+                   "motor: {voltage_limit: 4}\n"
                    "sim: {initial_tilt_deg: 16.5, duration_s: 0.4}\n", "t")
     r = bench.run(config, 0.01, 1.0)
     assert r["sim"]["faults"] == []  # a fall from there faults within 0.3 s
