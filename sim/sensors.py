@@ -111,12 +111,7 @@ class InclinometerSim(_Awaiting):
         every_ns = self.tick_ns * self.decimation
         taken = start_ns - every_ns * (self.latency_ns // every_ns + 1)
         while taken < start_ns:
-            value = x + self.noise * self.noise_block.next()
-            if self.resolution > 0.0:
-                value = self.resolution * round(value / self.resolution)
-            self.ring_value[self.tail] = value
-            self.ring_arrival[self.tail] = taken + self.latency_ns
-            self.tail = (self.tail + 1) % len(self.ring_value)
+            self._sample(x, taken)
             taken += every_ns
         self._deliver(start_ns)
 
@@ -128,14 +123,19 @@ class InclinometerSim(_Awaiting):
         self.last_input = x
         if self.phase == 0:
             self._deliver(t_ns)
-            value = self.state + self.noise * self.noise_block.next()
-            if self.resolution > 0.0:
-                value = self.resolution * round(value / self.resolution)
-            self.ring_value[self.tail] = value
-            self.ring_arrival[self.tail] = t_ns + self.latency_ns
-            self.tail = (self.tail + 1) % len(self.ring_value)
+            self._sample(self.state, t_ns)
         self.phase = (self.phase + 1) % self.decimation
         self.next_ns = t_ns + self.tick_ns
+
+    def _sample(self, filtered: float, taken_ns: int) -> None:
+        """Take a sample of the filter's output ``filtered`` [rad] at ``taken_ns``: noise, then
+        the resolution's quantisation; in flight until one latency later."""
+        value = filtered + self.noise * self.noise_block.next()
+        if self.resolution > 0.0:
+            value = self.resolution * round(value / self.resolution)
+        self.ring_value[self.tail] = value
+        self.ring_arrival[self.tail] = taken_ns + self.latency_ns
+        self.tail = (self.tail + 1) % len(self.ring_value)
 
     def _deliver(self, now_ns: int) -> None:
         """Move every sample arrived by ``now_ns`` out of the ring; the newest one is kept."""

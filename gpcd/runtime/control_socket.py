@@ -118,6 +118,15 @@ def listen_local(path: Path, kind: int, backlog: int) -> socket.socket:
     return sock
 
 
+def close_local(sock: socket.socket, path: Path) -> None:
+    """Close a socket of :func:`listen_local` and remove its file (gone already: fine)."""
+    sock.close()
+    try:
+        path.unlink()
+    except FileNotFoundError:
+        pass
+
+
 class ControlServer:
     """Listens on ``path``; :meth:`serve_once` does one bounded slice of work."""
 
@@ -262,11 +271,7 @@ class ControlServer:
         while self.complete:
             self.complete.popleft().conn.close()
         self.poller.close()
-        self.sock.close()
-        try:
-            self.path.unlink()
-        except FileNotFoundError:
-            pass
+        close_local(self.sock, self.path)
 
 
 def request(path: Path, cmd: str, timeout_s: float = 3.0, **fields: Any) -> dict[str, Any]:

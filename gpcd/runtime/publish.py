@@ -30,7 +30,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from gpcd.runtime.control_socket import listen_local, peer_allowed
+from gpcd.runtime.control_socket import close_local, listen_local, peer_allowed
 from gpcd.runtime.telemetry import TelemetryRing
 
 SOCKET_FILE = "monitor.sock"
@@ -195,11 +195,7 @@ class Publisher:
         for sub in self.subscribers:
             sub.conn.close()
         self.subscribers.clear()
-        self.sock.close()
-        try:
-            self.path.unlink()
-        except FileNotFoundError:
-            pass
+        close_local(self.sock, self.path)
 
 
 def decode_batch(message: bytes, width: int) -> tuple[int, array]:

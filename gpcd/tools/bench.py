@@ -175,7 +175,8 @@ def _full_service(config: Config, workdir: Path, clock: Any, stats: LoopStats,
                          log=logs.silent(), stats=stats)
 
 
-def _summary(lat_us: np.ndarray, late_threshold_us: float) -> dict[str, Any]:
+def latency_summary(lat_us: np.ndarray, late_threshold_us: float) -> dict[str, Any]:
+    """A block kind's cycles, wake-latency percentiles [µs] and late share (None: no cycle)."""
     return {"cycles": int(lat_us.size), "wake_latency_us": percentiles(lat_us),
             "late_share": float(np.mean(lat_us > late_threshold_us)) if lat_us.size else None}
 
@@ -332,8 +333,8 @@ def run(config: Config, period_s: float, duration_s: float,
         "horizon": cfg.controller.horizon,
         "duration_s": duration_s,
         "late_threshold_us": late_us,
-        "bare": _summary(bare, late_us),
-        "daemon": {**_summary(full, late_us), "work_us": percentiles(full_stats.work_us()),
+        "bare": latency_summary(bare, late_us),
+        "daemon": {**latency_summary(full, late_us), "work_us": percentiles(full_stats.work_us()),
                    "overruns": full_stats.overruns},
         "step_us": time_step(cfg),
         "sim": {"initial_tilt_deg": cfg.sim.initial_tilt_deg,

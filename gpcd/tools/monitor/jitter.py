@@ -20,10 +20,10 @@ from drivers.registry import build_all
 from gpcd.config import Config
 from gpcd.gain import gain_for
 from gpcd.runtime import logs, rt
-from gpcd.runtime.loop import Loop, LoopStats, percentiles, sleep_then_spin
+from gpcd.runtime.loop import Loop, LoopStats, sleep_then_spin
 from gpcd.runtime.service import DaemonService, build_service
 from gpcd.safety import Supervisor
-from gpcd.tools.bench import bench_config
+from gpcd.tools.bench import bench_config, latency_summary
 
 BLOCK_S = 0.25
 """One block [s]. The monitor connects within about 70 ms of a monitored block's start (its
@@ -77,9 +77,8 @@ def measure(config: Config, period_s: float, duration_s: float, quiet_dir: Path,
     out: dict[str, Any] = {"period_s": period_s, "horizon": cfg.controller.horizon,
                            "late_threshold_us": late_us}
     for kind in KINDS:
-        a = np.concatenate(lat[kind])
-        out[kind] = {"cycles": int(a.size), "wake_latency_us": percentiles(a),
-                     "late_share": float(np.mean(a > late_us)), "overruns": overruns[kind]}
+        out[kind] = {**latency_summary(np.concatenate(lat[kind]), late_us),
+                     "overruns": overruns[kind]}
     out["monitored"]["feed"] = feed
     return out
 
