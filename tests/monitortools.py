@@ -5,7 +5,6 @@
 from __future__ import annotations
 
 import http.client
-import importlib.util
 import json
 import os
 import shutil
@@ -19,7 +18,6 @@ from typing import Any
 from urllib.parse import urlsplit
 from urllib.request import urlopen
 
-import pytest
 import yaml
 
 GPCD = [sys.executable, "-m", "gpcd"]
@@ -29,24 +27,6 @@ CHROMIUM_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic
                   "--no-first-run", "--disable-background-networking",
                   "--disable-component-update", "--disable-sync")
 """The machine's network is closed: nothing Chromium would fetch by itself."""
-
-
-def need(missing: list[str], what: str) -> None:
-    """Skip ``what`` when something it needs is ``missing`` (descriptions with their install
-    hint), except under CI (``CI=true``), where it is a failure: CI installs everything, so a
-    skip there would hide a broken install. At a module's top it skips or fails the module."""
-    if not missing:
-        return
-    if os.environ.get("CI") == "true":
-        pytest.fail(f"CI=true and {what} cannot run: missing {', '.join(missing)}",
-                    pytrace=False)
-    pytest.skip(f"missing {', '.join(missing)}", allow_module_level=True)
-
-
-def need_modules(*names: str) -> None:
-    """:func:`need` for Python modules: the monitor extra's (``pip install -e '.[monitor]'``)."""
-    need([f"{n} (pip install -e '.[monitor]')" for n in names
-          if importlib.util.find_spec(n) is None], f"{', '.join(names)}'s tests")
 
 
 def sim_config(folder: Path, period_s: float = 0.01, **sim: Any) -> Path:

@@ -26,9 +26,10 @@ from gpcd.runtime.telemetry import BASE_COLUMNS
 from gpcd.safety import Supervisor
 from gpcd.tools.runs import read_run
 from gpcd.tools.simulate import run
+from tests.extras import need_modules
 from tests.test_gpc import diag_q, extended
 
-pytest.importorskip("daqp")  # the cgpc extra (in the test extra too)
+need_modules("cgpc", "daqp")  # the cgpc extra (in the test extra too)
 
 PLANT = PlantParams()
 

@@ -14,8 +14,9 @@ from typing import Any
 
 import monitortools as mt
 import pytest
+from extras import need, need_modules
 
-mt.need_modules("aiohttp")
+need_modules("monitor", "aiohttp")
 
 COLOURS = {"theta1": [(31, 119, 180), (255, 127, 14)], "theta1_dot": [(31, 119, 180)],
            "theta2_dot": [(44, 160, 44)], "u": [(214, 39, 40)], "state": [(148, 103, 189)],
@@ -65,7 +66,7 @@ def need_browser() -> None:
         missing.append("chromium and chromium-driver (apt-get install chromium chromium-driver)")
     if importlib.util.find_spec("selenium") is None:
         missing.append("selenium (pip install -e '.[test]')")
-    mt.need(missing, "the browser test")
+    need(missing, "the browser test")
 
 
 class Collector(threading.Thread):
@@ -162,8 +163,8 @@ def test_a_missing_module_fails_the_monitor_tests_under_ci_and_skips_them_elsewh
         monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("CI", "true")
     with pytest.raises(pytest.fail.Exception, match="CI=true.*gpcd_no_such_module"):
-        mt.need_modules("gpcd_no_such_module")
+        need_modules("monitor", "gpcd_no_such_module")
     monkeypatch.delenv("CI")
     with pytest.raises(pytest.skip.Exception, match="gpcd_no_such_module"):
-        mt.need_modules("gpcd_no_such_module")
-    mt.need_modules("aiohttp")  # present: neither
+        need_modules("monitor", "gpcd_no_such_module")
+    need_modules("monitor", "aiohttp")  # present: neither

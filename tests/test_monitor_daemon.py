@@ -10,10 +10,11 @@ from pathlib import Path
 from typing import Any
 
 import monitortools as mt
+from extras import need_modules
 
 from gpcd.runtime.telemetry import INT_COLUMNS
 
-mt.need_modules("aiohttp")
+need_modules("monitor", "aiohttp")
 
 
 def test_stream_rows_are_the_csv_rows_of_the_same_cycles(tmp_path: Path) -> None:

@@ -10,10 +10,10 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any
 
-import monitortools as mt
 import pytest
+from extras import need_modules
 
-mt.need_modules("aiohttp")
+need_modules("monitor", "aiohttp")
 from aiohttp.test_utils import TestClient, TestServer  # noqa: E402
 
 from gpcd.runtime import publish  # noqa: E402

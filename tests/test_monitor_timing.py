@@ -7,8 +7,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import monitortools as mt
+from extras import need_modules
 
-mt.need_modules("aiohttp")
+need_modules("monitor", "aiohttp")
 
 from gpcd.config import from_mapping  # noqa: E402
 from gpcd.tools.monitor import jitter  # noqa: E402
