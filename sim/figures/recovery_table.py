@@ -102,9 +102,14 @@ def merged(base: dict[str, Any], overlay: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def law_data(law: Law) -> dict[str, Any]:
+    """``law``'s config as a mapping, its overlay merged in."""
+    return merged(yaml.safe_load((ROOT / law.config).read_text("utf-8")) or {}, law.overlay)
+
+
 def config_text(law: Law, sensors: str, variant: Variant) -> str:
     """The YAML text of ``law``'s config with the sensor kind's and the variant's overlays."""
-    data = merged(yaml.safe_load((ROOT / law.config).read_text("utf-8")) or {}, law.overlay)
+    data = law_data(law)
     return yaml.safe_dump(merged(merged(data, SENSORS[sensors]), variant.overlay),
                           sort_keys=False)
 
@@ -113,8 +118,7 @@ def table_cases(laws: list[Law]) -> list[tuple[Law, str, Variant, str]]:
     """Every (law, sensor kind, variant that applies to the law's kind, config text)."""
     cases = []
     for law in laws:
-        data = yaml.safe_load((ROOT / law.config).read_text("utf-8")) or {}
-        kind = (data.get("controller") or {}).get("kind", "gpc")
+        kind = (law_data(law).get("controller") or {}).get("kind", "gpc")
         for sensors in SENSORS:
             for variant in VARIANTS:
                 if variant.kinds is None or kind in variant.kinds:
